@@ -1,0 +1,27 @@
+"""Subcommands of the `dronelight` CLI that belong to the painter. Each module has `register(subparsers)`."""
+from __future__ import annotations
+
+import json
+import sys
+
+
+def emit_json(obj) -> None:
+    """Print one JSON object on one line of stdout (what `--json` promises)."""
+    print(json.dumps(obj), flush=True)
+
+
+def info(msg: str) -> None:
+    """Human-readable progress goes to stderr, so stdout stays machine-readable."""
+    print(msg, file=sys.stderr, flush=True)
+
+
+def parse_floats(text: str, n: int, name: str) -> tuple:
+    from ..errors import InputError
+
+    try:
+        vals = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise InputError(f"{name} must be {n} comma-separated numbers, got {text!r}") from None
+    if len(vals) != n:
+        raise InputError(f"{name} must be {n} comma-separated numbers, got {text!r}")
+    return vals

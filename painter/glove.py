@@ -1,0 +1,149 @@
+"""Glove data: the `ImuRecording` object and the paper's file formats.
+
+The glove is an Arduino with an MPU-6050 at +-2 g (16384 counts per g) and a flex sensor that gates a
+gesture (hand clasped = recording). A recording file of the paper holds one gesture: a headerless CSV of
+three integer columns, raw accelerometer counts on X, Y, Z, named `<letter>_<n>.csv`.
+"""
+from __future__ import annotations
+
+import io
+import json
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError
+from .fileio import as_array, atomic_write_text, read_json
+
+COUNTS_PER_G = 16384.0
+RAW_MIN, RAW_MAX = -32768, 32767
+GYRO_COUNTS_PER_DPS = 131.0
+PAPER_RATE_HZ = 50.0
+_NAME = re.compile(r"^([A-Za-z0-9]+)_(\d+)$")
+
+
+@dataclass(frozen=True)
+class ImuRecording:
+    """One gesture (or one stream) of glove samples: acceleration in g, optional gyro in deg/s."""
+
+    accel: np.ndarray  # (N, 3) float, g, gravity included
+    rate_hz: float = PAPER_RATE_HZ
+    gyro: np.ndarray | None = None  # (N, 3) float, deg/s
+    label: str | None = None
+    source: str = ""
+    extra: dict = field(default_factory=dict, compare=False)
+
+    def __post_init__(self):
+        accel = np.asarray(self.accel, dtype=float)
+        if accel.ndim != 2 or accel.shape[1] != 3:
+            raise InputError(f"{self.source or 'recording'}: accel has shape {accel.shape}, expected (N,3)")
+        object.__setattr__(self, "accel", accel)
+        if self.gyro is not None:
+            gyro = np.asarray(self.gyro, dtype=float)
+            if gyro.shape != accel.shape:
+                raise InputError(f"{self.source or 'recording'}: gyro shape {gyro.shape} != accel {accel.shape}")
+            object.__setattr__(self, "gyro", gyro)
+        if not self.rate_hz > 0:
+            raise InputError(f"{self.source or 'recording'}: rate_hz must be positive, got {self.rate_hz}")
+
+    def __len__(self) -> int:
+        return len(self.accel)
+
+    @property
+    def duration_s(self) -> float:
+        return len(self.accel) / self.rate_hz
+
+    def to_json(self) -> dict:
+        d = {"accel": self.accel.tolist(), "rate_hz": self.rate_hz, "label": self.label, "source": self.source}
+        if self.gyro is not None:
+            d["gyro"] = self.gyro.tolist()
+        return d
+
+    @classmethod
+    def from_json(cls, d: dict, source: str = "recording") -> "ImuRecording":
+        if not isinstance(d, dict) or "accel" not in d:
+            raise InputError(f"{source}: expected an object with key 'accel'")
+        accel = as_array(d["accel"], (3,), "accel", source)
+        gyro = as_array(d["gyro"], (3,), "gyro", source) if d.get("gyro") is not None else None
+        try:
+            rate = float(d.get("rate_hz", PAPER_RATE_HZ))
+        except (TypeError, ValueError):
+            raise InputError(f"{source}: 'rate_hz' must be a number") from None
+        label = d.get("label")
+        return cls(accel=accel, rate_hz=rate, gyro=gyro, label=None if label is None else str(label),
+                   source=str(d.get("source") or source))
+
+    def save(self, path) -> Path:
+        return atomic_write_text(path, json.dumps(self.to_json()))
+
+    @classmethod
+    def load(cls, path) -> "ImuRecording":
+        return cls.from_json(read_json(path, "recording JSON"), source=str(path))
+
+    def to_raw_counts(self) -> np.ndarray:
+        """The accelerometer as the MPU-6050 reports it at +-2 g: int counts, clipped to int16."""
+        return np.clip(np.round(self.accel * COUNTS_PER_G), RAW_MIN, RAW_MAX).astype(np.int64)
+
+
+def label_from_name(path) -> str | None:
+    """`s_3.csv` -> 'S': the letter before the underscore, upper-cased (the case in the paper's names means nothing)."""
+    m = _NAME.match(Path(path).stem)
+    return m.group(1).upper() if m else None
+
+
+def parse_recording_csv(text: str, source: str = "recording") -> np.ndarray:
+    """Parse the paper's recording CSV (headerless, 3 integer columns of raw counts) into (N,3) g."""
+    rows = []
+    for i, line in enumerate(io.StringIO(text), start=1):
+        line = line.strip()
+        if not line:
+            continue
+        parts = line.split(",")
+        if len(parts) != 3:
+            raise InputError(f"{source}: line {i} has {len(parts)} columns, expected 3 raw accelerometer counts")
+        try:
+            vals = [int(p) for p in parts]
+        except ValueError:
+            raise InputError(f"{source}: line {i} is not three integers: {line[:40]!r}") from None
+        if any(v < RAW_MIN or v > RAW_MAX for v in vals):
+            raise InputError(f"{source}: line {i} holds a count outside the int16 range")
+        rows.append(vals)
+    if len(rows) < 10:
+        raise InputError(f"{source}: {len(rows)} samples, a gesture needs at least 10")
+    return np.asarray(rows, dtype=float) / COUNTS_PER_G
+
+
+def load_recording(path, rate_hz: float = PAPER_RATE_HZ) -> ImuRecording:
+    """Load one of the paper's recording files; the label comes from the file name."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise InputError(f"{path}: no such recording") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise InputError(f"{path}: cannot read recording: {e.__class__.__name__}") from None
+    return ImuRecording(accel=parse_recording_csv(text, str(path)), rate_hz=rate_hz,
+                        label=label_from_name(path), source=str(path))
+
+
+def write_recording(path, rec: ImuRecording) -> Path:
+    """Write a recording in the paper's format (raw counts, headerless), atomically."""
+    raw = rec.to_raw_counts()
+    return atomic_write_text(path, "".join(f"{a},{b},{c}\n" for a, b, c in raw))
+
+
+def _natural_key(p: Path):
+    return [int(s) if s.isdigit() else s.lower() for s in re.split(r"(\d+)", p.name)]
+
+
+def load_folder(folder) -> list[ImuRecording]:
+    """Load every `<letter>_<n>.csv` in a folder, in natural name order (S_2 before S_10)."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise InputError(f"{folder}: not a folder of recordings")
+    files = sorted((p for p in folder.glob("*.csv") if label_from_name(p)), key=_natural_key)
+    if not files:
+        raise InputError(f"{folder}: no recordings named <letter>_<n>.csv")
+    return [load_recording(p) for p in files]

@@ -1,0 +1,294 @@
+"""Flight plans: text -> glyph strokes -> a timed 3-D path with the LED on while a stroke is painted.
+
+World frame (the camera's view): x to the right, y away from the camera, z up; letters are painted in the
+x-z plane at y = 0. The time law is minimum-jerk: each pen-down piece (a stroke split at its sharp
+corners) and each pen-up move is a rest-to-rest quintic in arc length, slowed until speed and
+acceleration (tangential and centripetal) stay within the limits at every sample.
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import glyphs as G
+from .errors import InputError
+from .fileio import as_array, atomic_write_text, read_json
+
+RATE_HZ = 100.0
+DEFAULT_VOLUME = {"min": [-2.5, -2.5, 0.0], "max": [2.5, 2.5, 5.0]}
+CORNER_DEG = 35.0
+STROKE_HOLD_S = 0.15
+CHAR_GAP_S = 2.0  # LED off between characters, longer than any pen-up inside one, so a camera can cut the message in time
+LIMIT_TOLERANCE = 0.01
+
+
+@dataclass(frozen=True)
+class FlightPlan:
+    """A timed path: `t` (M,) s, `xyz` (M,3) m, `rgb` (M,3) 0..1 (all zero = LED off), what it paints."""
+
+    t: np.ndarray
+    xyz: np.ndarray
+    rgb: np.ndarray
+    text: str
+    limits: dict
+    chars: tuple = field(default=())  # ({"symbol": "S", "t0": .., "t1": ..}, ...) painting time of each char
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.t[-1] - self.t[0])
+
+    @property
+    def led_on(self) -> np.ndarray:
+        return self.rgb.max(axis=1) > 0
+
+    def to_json(self) -> dict:
+        return {"text": self.text, "limits": self.limits, "chars": list(self.chars),
+                "t": self.t.tolist(), "xyz": self.xyz.tolist(), "rgb": self.rgb.tolist()}
+
+    @classmethod
+    def from_json(cls, d, source: str = "plan") -> "FlightPlan":
+        """Build a plan from JSON, refusing one that breaks its geofence or its speed/acceleration limits."""
+        if not isinstance(d, dict):
+            raise InputError(f"{source}: a flight plan is a JSON object with keys t, xyz, rgb, text, limits")
+        missing = [k for k in ("t", "xyz", "rgb", "text", "limits") if k not in d]
+        if missing:
+            raise InputError(f"{source}: flight plan lacks key(s) {', '.join(missing)}")
+        t = as_array(d["t"], (), "t", source)
+        xyz = as_array(d["xyz"], (3,), "xyz", source)
+        rgb = as_array(d["rgb"], (3,), "rgb", source)
+        if not (len(t) == len(xyz) == len(rgb)) or len(t) < 2:
+            raise InputError(f"{source}: t, xyz and rgb must have the same length (>= 2)")
+        limits = check_limits(d["limits"], source)
+        plan = cls(t=t, xyz=xyz, rgb=rgb, text=str(d["text"]), limits=limits,
+                   chars=tuple(d.get("chars") or ()))
+        validate(plan, source)
+        return plan
+
+    def save(self, path) -> Path:
+        return atomic_write_text(path, json.dumps(self.to_json()))
+
+    @classmethod
+    def load(cls, path) -> "FlightPlan":
+        return cls.from_json(read_json(path, "flight plan"), source=str(path))
+
+
+def check_limits(limits, source: str = "plan") -> dict:
+    """Validate a limits object {"v_max", "a_max", "volume": {"min", "max"}} and fill in the default volume."""
+    if not isinstance(limits, dict):
+        raise InputError(f"{source}: 'limits' must be an object with v_max and a_max")
+    out = {}
+    for k in ("v_max", "a_max"):
+        try:
+            v = float(limits[k])
+        except (KeyError, TypeError, ValueError):
+            raise InputError(f"{source}: limits.{k} must be a positive number") from None
+        if not (np.isfinite(v) and v > 0):
+            raise InputError(f"{source}: limits.{k} must be a positive number, got {limits[k]!r}")
+        out[k] = v
+    vol = limits.get("volume", DEFAULT_VOLUME)
+    try:
+        lo, hi = np.asarray(vol["min"], float), np.asarray(vol["max"], float)
+        assert lo.shape == hi.shape == (3,) and np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))
+    except (KeyError, TypeError, ValueError, AssertionError):
+        raise InputError(f"{source}: limits.volume must be {{'min': [x,y,z], 'max': [x,y,z]}}") from None
+    if np.any(hi <= lo):
+        raise InputError(f"{source}: limits.volume max must be above min on every axis")
+    out["volume"] = {"min": lo.tolist(), "max": hi.tolist()}
+    return out
+
+
+def kinematics(t: np.ndarray, xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Speed and acceleration magnitude along a sampled path (central differences)."""
+    v = np.gradient(xyz, t, axis=0)
+    a = np.gradient(v, t, axis=0)
+    return np.linalg.norm(v, axis=1), np.linalg.norm(a, axis=1)
+
+
+def validate(plan: FlightPlan, source: str = "plan") -> None:
+    """Raise `InputError` if the plan leaves its flight volume or exceeds its limits anywhere."""
+    if np.any(np.diff(plan.t) <= 0):
+        raise InputError(f"{source}: times must increase strictly")
+    if np.any(plan.rgb < 0) or np.any(plan.rgb > 1):
+        raise InputError(f"{source}: LED colours must lie in 0..1")
+    lo, hi = np.asarray(plan.limits["volume"]["min"]), np.asarray(plan.limits["volume"]["max"])
+    out = np.any((plan.xyz < lo - 1e-9) | (plan.xyz > hi + 1e-9), axis=1)
+    if out.any():
+        i = int(np.argmax(out))
+        raise InputError(f"{source}: the plan leaves the flight volume {lo.tolist()}..{hi.tolist()} at "
+                         f"t={plan.t[i]:.2f}s, point {np.round(plan.xyz[i], 3).tolist()}; refusing to fly it")
+    speed, acc = kinematics(plan.t, plan.xyz)
+    tol = 1 + LIMIT_TOLERANCE
+    if speed.max() > plan.limits["v_max"] * tol:
+        raise InputError(f"{source}: speed {speed.max():.2f} m/s exceeds v_max {plan.limits['v_max']} m/s")
+    if acc.max() > plan.limits["a_max"] * tol:
+        raise InputError(f"{source}: acceleration {acc.max():.2f} m/s^2 exceeds a_max {plan.limits['a_max']} m/s^2")
+
+
+# --- the time law ---------------------------------------------------------------------------------
+
+def _min_jerk(tau: np.ndarray) -> np.ndarray:
+    return 10 * tau**3 - 15 * tau**4 + 6 * tau**5
+
+
+def _resample_polyline(p: np.ndarray, step: float) -> np.ndarray:
+    seg = np.linalg.norm(np.diff(p, axis=0), axis=1)
+    s = np.concatenate([[0], np.cumsum(seg)])
+    n = max(2, int(np.ceil(s[-1] / step)) + 1)
+    u = np.linspace(0, s[-1], n)
+    return np.column_stack([np.interp(u, s, p[:, k]) for k in range(p.shape[1])])
+
+
+def _split_at_corners(p: np.ndarray, corner_deg: float = CORNER_DEG) -> list[np.ndarray]:
+    """Cut a polyline where it turns by more than `corner_deg`: the drone stops there instead of cutting it."""
+    if len(p) < 3:
+        return [p]
+    d = np.diff(p, axis=0)
+    d = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
+    cos = np.clip(np.sum(d[:-1] * d[1:], axis=1), -1, 1)
+    cuts = [i + 1 for i in np.nonzero(np.degrees(np.arccos(cos)) > corner_deg)[0]]
+    pieces, start = [], 0
+    for c in cuts + [len(p) - 1]:
+        if c > start:
+            pieces.append(p[start:c + 1])
+        start = c
+    return pieces
+
+
+def _smooth(p: np.ndarray, iters: int = 2) -> np.ndarray:
+    """Chaikin corner cutting with fixed end points: a polyline made smooth enough to fly."""
+    for _ in range(iters):
+        if len(p) < 3:
+            return p
+        q = np.empty((2 * (len(p) - 1), p.shape[1]))
+        q[0::2] = 0.75 * p[:-1] + 0.25 * p[1:]
+        q[1::2] = 0.25 * p[:-1] + 0.75 * p[1:]
+        p = np.vstack([p[:1], q[1:-1], p[-1:]])
+    return p
+
+
+def _move(p: np.ndarray, v_max: float, a_max: float) -> tuple[np.ndarray, np.ndarray]:
+    """A rest-to-rest minimum-jerk traversal of polyline `p`; returns (dt-sampled times from 0, points)."""
+    p = _resample_polyline(p, 0.005)
+    seg = np.linalg.norm(np.diff(p, axis=0), axis=1)
+    s = np.concatenate([[0], np.cumsum(seg)])
+    length = s[-1]
+    if length < 1e-6:
+        return np.array([0.0]), p[:1]
+    # peak speed of a min-jerk move is 1.875 L/T, peak tangential acceleration 5.774 L/T^2
+    T = max(1.875 * length / v_max, np.sqrt(5.774 * length / a_max), 0.1)
+    for _ in range(60):
+        n = max(2, int(np.ceil(T * RATE_HZ)) + 1)
+        tt = np.linspace(0, T, n)
+        u = _min_jerk(tt / T) * length
+        pts = np.column_stack([np.interp(u, s, p[:, k]) for k in range(p.shape[1])])
+        speed, acc = kinematics(tt, pts)
+        if speed.max() <= v_max * 0.995 and acc[2:-2].max(initial=0) <= a_max * 0.97:
+            return tt, pts
+        T *= 1.08
+    return tt, pts
+
+
+def _hold(point: np.ndarray, seconds: float) -> tuple[np.ndarray, np.ndarray]:
+    n = max(1, int(round(seconds * RATE_HZ)))
+    return np.arange(1, n + 1) / RATE_HZ, np.repeat(point[None], n, axis=0)
+
+
+def _glyph_strokes_3d(name: str, height: float, x0: float, base: float, font: str) -> list[np.ndarray]:
+    g = G.glyph(name, font)
+    strokes = []
+    for s in g.strokes:
+        x = x0 + s[:, 0] * height
+        z = base + s[:, 1] * height
+        strokes.append(np.column_stack([x, np.zeros_like(x), z]))
+    return strokes
+
+
+def plan_text(text: str, *, height: float = 1.0, v_max: float = 1.0, a_max: float = 2.0,
+              layout: str = "inplace", color=(1.0, 1.0, 1.0), base: float = 1.0,
+              volume: dict | None = None, font: str = G.DEFAULT_FONT) -> FlightPlan:
+    """Plan a message: each character's strokes painted with the LED on, pen-up moves with it off.
+
+    `inplace` paints every character at the same spot (LED off >= 1 s between them); `row` side by side.
+    Raises `InputError` if the plan would leave the flight volume.
+    """
+    if layout not in ("inplace", "row"):
+        raise InputError(f"layout must be 'inplace' or 'row', got {layout!r}")
+    for name, v in (("height", height), ("v-max", v_max), ("a-max", a_max)):
+        if not (np.isfinite(v) and v > 0):
+            raise InputError(f"--{name} must be a positive number, got {v}")
+    color = np.asarray(color, dtype=float)
+    if color.shape != (3,) or np.any(color < 0) or np.any(color > 1) or color.max() == 0:
+        raise InputError("colour must be three numbers in 0..1, not all zero")
+    limits = check_limits({"v_max": v_max, "a_max": a_max, "volume": volume or DEFAULT_VOLUME})
+    tokens = [tok for tok in G.tokenize(text)]
+    if not any(tok != " " for tok in tokens):
+        raise InputError("nothing to paint: the text has no letters, digits or signs")
+
+    # where each character goes
+    placed, x = [], 0.0
+    for tok in tokens:
+        if tok == " ":
+            x += 0.5 * height
+            placed.append((tok, None))
+            continue
+        w = G.glyph(tok, font).width * height
+        x0 = -w / 2 if layout == "inplace" else x
+        placed.append((tok, _glyph_strokes_3d(tok, height, x0, base, font)))
+        x += w + 0.3 * height
+    if layout == "row":  # centre the row on x = 0
+        shift = -(x - 0.3 * height) / 2
+        placed = [(tok, None if st is None else [s + [shift, 0, 0] for s in st]) for tok, st in placed]
+
+    ts, ps, cs, chars = [np.array([0.0])], None, [], []
+    first = next(st for _, st in placed if st)[0][0]
+    ps = [first[None]]
+    cs = [np.zeros((1, 3))]
+    now = 0.0
+
+    def append(tt, pts, on):
+        nonlocal now
+        if len(tt) <= 1 and tt[-1] == 0:
+            return
+        keep = tt > 0
+        ts.append(now + tt[keep])
+        ps.append(pts[keep])
+        cs.append(np.repeat((color if on else np.zeros(3))[None], keep.sum(), axis=0))
+        now = float(ts[-1][-1])
+
+    tt, pts = _hold(first, 0.5)
+    append(tt, pts, False)
+    for ci, (tok, strokes) in enumerate(placed):
+        if strokes is None:
+            tt, pts = _hold(ps[-1][-1], CHAR_GAP_S)
+            append(tt, pts, False)
+            continue
+        if len(chars) > 0:  # LED off >= CHAR_GAP_S before a new character
+            t_off0 = now
+            tt, pts = _move(np.vstack([ps[-1][-1], strokes[0][0]]), v_max, a_max)
+            append(tt, pts, False)
+            if now - t_off0 < CHAR_GAP_S:
+                tt, pts = _hold(ps[-1][-1], CHAR_GAP_S - (now - t_off0))
+                append(tt, pts, False)
+        t0 = now
+        for k, stroke in enumerate(strokes):
+            if k > 0:
+                tt, pts = _move(np.vstack([ps[-1][-1], stroke[0]]), v_max, a_max)
+                append(tt, pts, False)
+            for piece in _split_at_corners(stroke):
+                tt, pts = _move(_smooth(piece), v_max, a_max)
+                append(tt, pts, True)
+            tt, pts = _hold(ps[-1][-1], STROKE_HOLD_S)
+            append(tt, pts, True)
+        chars.append({"symbol": tok, "t0": round(t0, 4), "t1": round(now, 4)})
+    tt, pts = _hold(ps[-1][-1], 0.5)
+    append(tt, pts, False)
+
+    t = np.concatenate(ts)
+    xyz = np.vstack(ps)
+    rgb = np.vstack(cs)
+    plan = FlightPlan(t=np.round(t, 6), xyz=xyz, rgb=rgb, text=text, limits=limits, chars=tuple(chars))
+    validate(plan, f"plan for {text!r}")
+    return plan

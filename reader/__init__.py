@@ -1,0 +1,1 @@
+"""The reader half of DroneLight: camera -> frames -> long exposure -> CNN -> distress alarm."""

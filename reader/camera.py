@@ -1,0 +1,106 @@
+"""A pinhole camera with lens distortion, placed by a position and a look-at point (world z up).
+
+A camera is a small JSON file:
+{"width": 1280, "height": 720, "hfov_deg": 60, "distortion": [k1, k2, p1, p2],
+ "position": [x, y, z], "look_at": [x, y, z], "fps": 30, "shutter_s": 0.033}
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from painter.errors import InputError
+from painter.fileio import atomic_write_text, read_json
+
+
+@dataclass(frozen=True)
+class Camera:
+    width: int = 1280
+    height: int = 720
+    hfov_deg: float = 60.0
+    distortion: tuple = (0.0, 0.0, 0.0, 0.0)
+    position: tuple = (0.0, -6.0, 1.5)
+    look_at: tuple = (0.0, 0.0, 1.5)
+    fps: float = 30.0
+    shutter_s: float = 1 / 30
+
+    @property
+    def K(self) -> np.ndarray:
+        f = (self.width / 2) / np.tan(np.radians(self.hfov_deg) / 2)
+        return np.array([[f, 0, self.width / 2], [0, f, self.height / 2], [0, 0, 1.0]])
+
+    def rotation(self) -> np.ndarray:
+        """World-to-camera rotation (camera x right, y down, z forward)."""
+        c = np.asarray(self.position, float)
+        fwd = np.asarray(self.look_at, float) - c
+        fwd /= np.linalg.norm(fwd)
+        up = np.array([0, 0, 1.0])
+        right = np.cross(fwd, up)
+        if np.linalg.norm(right) < 1e-6:
+            right = np.array([1.0, 0, 0])
+        right /= np.linalg.norm(right)
+        down = np.cross(fwd, right)
+        return np.vstack([right, down, fwd])
+
+    def to_camera(self, pts: np.ndarray) -> np.ndarray:
+        return (np.asarray(pts, float) - np.asarray(self.position, float)) @ self.rotation().T
+
+    def project(self, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Pixel coordinates (N,2) of world points and a mask of those in front of the camera."""
+        pts = np.asarray(pts, float).reshape(-1, 3)
+        R = self.rotation()
+        tvec = -R @ np.asarray(self.position, float)
+        rvec, _ = cv2.Rodrigues(R)
+        uv, _ = cv2.projectPoints(pts, rvec, tvec, self.K, np.asarray(self.distortion, float))
+        depth = self.to_camera(pts)[:, 2]
+        return uv.reshape(-1, 2), depth > 0.05
+
+    def distance_to(self, pts: np.ndarray) -> np.ndarray:
+        return np.linalg.norm(np.asarray(pts, float) - np.asarray(self.position, float), axis=-1)
+
+    def to_json(self) -> dict:
+        d = asdict(self)
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}
+
+    @classmethod
+    def from_json(cls, d, source: str = "camera") -> "Camera":
+        if not isinstance(d, dict):
+            raise InputError(f"{source}: a camera is a JSON object (width, height, hfov_deg, ...)")
+        unknown = set(d) - set(cls.__dataclass_fields__)
+        if unknown:
+            raise InputError(f"{source}: unknown camera key(s) {', '.join(sorted(unknown))}")
+        kw = {}
+        try:
+            for k, v in d.items():
+                if k in ("width", "height"):
+                    kw[k] = int(v)
+                    if not 16 <= kw[k] <= 8192:
+                        raise ValueError
+                elif k in ("hfov_deg", "fps", "shutter_s"):
+                    kw[k] = float(v)
+                    if not (np.isfinite(kw[k]) and kw[k] > 0):
+                        raise ValueError
+                else:
+                    want = 4 if k == "distortion" else 3
+                    kw[k] = tuple(float(x) for x in v)
+                    if len(kw[k]) != want or not np.all(np.isfinite(kw[k])):
+                        raise ValueError
+        except (TypeError, ValueError):
+            raise InputError(f"{source}: camera key {k!r} has a bad value {v!r}") from None
+        cam = cls(**kw)
+        if not 5 <= cam.hfov_deg <= 170:
+            raise InputError(f"{source}: hfov_deg must be in 5..170")
+        if np.allclose(cam.position, cam.look_at):
+            raise InputError(f"{source}: position and look_at must differ")
+        return cam
+
+    def save(self, path) -> Path:
+        return atomic_write_text(path, json.dumps(self.to_json(), indent=1) + "\n")
+
+    @classmethod
+    def load(cls, path) -> "Camera":
+        return cls.from_json(read_json(path, "camera JSON"), source=str(path))

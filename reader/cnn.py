@@ -1,0 +1,130 @@
+"""A small CNN that reads one painted symbol from a normalised 64x64 crop of a long exposure.
+
+Classes: every symbol of the glyph library (A-Z, 0-9, heart, arrow) plus `none` (nothing painted, or
+clutter only). Weights are a safetensors file beside a JSON card; loading never unpickles anything.
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from painter.errors import InputError
+from painter.fileio import atomic_write_text, read_json
+from painter.glyphs import SYMBOLS
+
+from . import locate as L
+
+NONE = "none"
+CLASSES = tuple(SYMBOLS) + (NONE,)
+
+
+class ReaderNet(nn.Module):
+    """Four conv stages (16-32-64-96 channels) and a small head: about 230k parameters."""
+
+    def __init__(self, n_classes: int = len(CLASSES)):
+        super().__init__()
+
+        def stage(cin, cout):
+            return nn.Sequential(nn.Conv2d(cin, cout, 3, padding=1, bias=False), nn.BatchNorm2d(cout),
+                                 nn.ReLU(inplace=True), nn.MaxPool2d(2))
+
+        self.features = nn.Sequential(stage(1, 16), stage(16, 32), stage(32, 64), stage(64, 96))
+        self.head = nn.Sequential(nn.Flatten(), nn.Dropout(0.2), nn.Linear(96 * 4 * 4, 96), nn.ReLU(inplace=True),
+                                  nn.Linear(96, n_classes))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.head(self.features(x))
+
+
+@dataclass(frozen=True)
+class Reading:
+    """What the reader saw in one composite."""
+
+    symbol: str
+    confidence: float
+    topk: tuple  # ((symbol, probability), ...)
+    bbox: tuple | None  # (x, y, w, h) in the composite
+
+    def to_json(self) -> dict:
+        return {"symbol": self.symbol, "confidence": round(self.confidence, 4),
+                "topk": [[s, round(p, 4)] for s, p in self.topk],
+                "bbox": list(self.bbox) if self.bbox is not None else None}
+
+    @classmethod
+    def from_json(cls, d: dict) -> "Reading":
+        return cls(d["symbol"], float(d["confidence"]), tuple((s, float(p)) for s, p in d["topk"]),
+                   tuple(d["bbox"]) if d.get("bbox") is not None else None)
+
+
+class Reader:
+    """A loaded CNN and the classes it outputs; `read` takes a composite image, `classify` crops."""
+
+    def __init__(self, net: ReaderNet, classes=CLASSES, card: dict | None = None):
+        self.net = net.eval()
+        self.classes = tuple(classes)
+        self.card = card or {}
+
+    @torch.no_grad()
+    def classify(self, crops: np.ndarray) -> np.ndarray:
+        """Class probabilities (B, C) for crops (B, 64, 64) in 0..1."""
+        x = torch.from_numpy(np.ascontiguousarray(crops, dtype=np.float32)).unsqueeze(1)
+        return torch.softmax(self.net(x), dim=1).numpy()
+
+    def read(self, img: np.ndarray, k: int = 3) -> Reading:
+        bbox = L.locate(img)
+        if bbox is None:
+            return Reading(NONE, 1.0, ((NONE, 1.0),), None)
+        p = self.classify(L.crop(img, bbox)[None])[0]
+        order = np.argsort(p)[::-1][:k]
+        top = tuple((self.classes[i], float(p[i])) for i in order)
+        return Reading(top[0][0], top[0][1], top, tuple(int(v) for v in bbox))
+
+    def save(self, path, card: dict | None = None) -> Path:
+        from safetensors.torch import save_file
+
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(path.name + ".tmp")
+        save_file({k: v.contiguous() for k, v in self.net.state_dict().items()}, str(tmp),
+                  metadata={"classes": json.dumps(list(self.classes))})
+        tmp.replace(path)
+        card = dict(card or self.card, classes=list(self.classes),
+                    parameters=sum(p.numel() for p in self.net.parameters()))
+        atomic_write_text(path.with_suffix(".json"), json.dumps(card, indent=1) + "\n")
+        return path
+
+    @classmethod
+    def load(cls, path) -> "Reader":
+        from safetensors import SafetensorError, safe_open
+
+        path = Path(path)
+        if not path.exists():
+            raise InputError(f"{path}: no such reader model")
+        try:
+            with safe_open(str(path), framework="pt") as f:
+                meta = f.metadata() or {}
+                state = {k: f.get_tensor(k) for k in f.keys()}
+        except (SafetensorError, OSError, ValueError, Exception) as e:
+            raise InputError(f"{path}: not a safetensors reader model ({e.__class__.__name__}); "
+                             "pickle files are refused") from None
+        classes = tuple(json.loads(meta.get("classes", json.dumps(list(CLASSES)))))
+        net = ReaderNet(len(classes))
+        try:
+            net.load_state_dict(state)
+        except RuntimeError as e:
+            raise InputError(f"{path}: weights do not fit the reader network: {str(e).splitlines()[0]}") from None
+        card_path = path.with_suffix(".json")
+        card = read_json(card_path, "model card") if card_path.exists() else {}
+        return cls(net, classes, card)
+
+
+DEFAULT_MODEL = Path(__file__).resolve().parent.parent / "models" / "reader.safetensors"
+
+
+def default_reader() -> Reader:
+    return Reader.load(DEFAULT_MODEL)
