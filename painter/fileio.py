@@ -53,7 +53,7 @@ def read_json(path: str | os.PathLike, what: str = "JSON file") -> Any:
         raise InputError(f"{path}: not a valid {what}: {e.msg} at line {e.lineno} column {e.colno}") from None
 
 
-def as_array(value: Any, shape_tail: tuple[int, ...], name: str, source: str) -> "np.ndarray":
+def as_array(value: Any, shape_tail: tuple[int, ...], name: str, source: str):
     """Convert a JSON list to a finite float array whose trailing shape is `shape_tail`, or raise `InputError`."""
     import numpy as np
 

@@ -8,7 +8,6 @@ at once instead of waiting for the gap.
 """
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
