@@ -9,6 +9,10 @@ import argparse
 import os
 import sys
 
+# OpenCV and its FFmpeg print their own warnings on stderr; our errors say it in one line instead.
+os.environ.setdefault("OPENCV_LOG_LEVEL", "ERROR")
+os.environ.setdefault("OPENCV_FFMPEG_LOGLEVEL", "-8")
+
 from painter.errors import InputError
 
 
