@@ -19,6 +19,9 @@ from painter.fileio import atomic_write_text, read_json
 
 @dataclass(frozen=True)
 class Camera:
+    """A night camera: resolution, horizontal field of view, OpenCV distortion (k1, k2, p1, p2), a pose
+    from `position` and `look_at` (world z up), frame rate and shutter (exposure) time in seconds."""
+
     width: int = 1280
     height: int = 720
     hfov_deg: float = 60.0
@@ -30,6 +33,7 @@ class Camera:
 
     @property
     def K(self) -> np.ndarray:
+        """Intrinsic matrix: square pixels, focal length from the horizontal field of view, centred."""
         f = (self.width / 2) / np.tan(np.radians(self.hfov_deg) / 2)
         return np.array([[f, 0, self.width / 2], [0, f, self.height / 2], [0, 0, 1.0]])
 
@@ -47,27 +51,49 @@ class Camera:
         return np.vstack([right, down, fwd])
 
     def to_camera(self, pts: np.ndarray) -> np.ndarray:
+        """World points (N,3) in camera coordinates (x right, y down, z forward)."""
         return (np.asarray(pts, float) - np.asarray(self.position, float)) @ self.rotation().T
 
     def project(self, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Pixel coordinates (N,2) of world points and a mask of those in front of the camera."""
+        """Pixel coordinates (N,2) of world points (through OpenCV's lens model) and a mask of the valid ones.
+
+        A point is valid when it lies in front of the camera and inside the radius where the radial
+        distortion polynomial still grows (beyond it OpenCV's model folds far points back into the image).
+        """
         pts = np.asarray(pts, float).reshape(-1, 3)
         R = self.rotation()
         tvec = -R @ np.asarray(self.position, float)
         rvec, _ = cv2.Rodrigues(R)
         uv, _ = cv2.projectPoints(pts, rvec, tvec, self.K, np.asarray(self.distortion, float))
-        depth = self.to_camera(pts)[:, 2]
-        return uv.reshape(-1, 2), depth > 0.05
+        pc = self.to_camera(pts)
+        depth = pc[:, 2]
+        r2 = (pc[:, 0] ** 2 + pc[:, 1] ** 2) / np.maximum(depth, 1e-9) ** 2
+        return uv.reshape(-1, 2), (depth > 0.05) & (r2 < self._r2_max())
+
+    def _r2_max(self) -> float:
+        """Squared normalised radius up to which r * (1 + k1 r^2 + k2 r^4) increases monotonically."""
+        k1, k2 = self.distortion[0], self.distortion[1]
+        # d/dr [r + k1 r^3 + k2 r^5] = 1 + 3 k1 s + 5 k2 s^2 with s = r^2: first positive root
+        roots = np.roots([5 * k2, 3 * k1, 1.0]) if k2 != 0 else (np.array([-1 / (3 * k1)]) if k1 else [])
+        s = [r.real for r in np.atleast_1d(roots) if abs(r.imag) < 1e-12 and r.real > 0]
+        return float(min(s)) if s else np.inf
+
+    def pixels_per_metre(self, distance_m: float) -> float:
+        """Image scale (pixels per metre) of a plane facing the camera at `distance_m`, at the centre."""
+        return float(self.K[0, 0] / max(distance_m, 1e-9))
 
     def distance_to(self, pts: np.ndarray) -> np.ndarray:
+        """Distance in metres from the camera centre to each world point."""
         return np.linalg.norm(np.asarray(pts, float) - np.asarray(self.position, float), axis=-1)
 
     def to_json(self) -> dict:
+        """The camera as a JSON object (the format of `--camera cam.json`)."""
         d = asdict(self)
         return {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}
 
     @classmethod
     def from_json(cls, d, source: str = "camera") -> "Camera":
+        """Build a camera from a JSON object; every key is optional, bad values raise `InputError`."""
         if not isinstance(d, dict):
             raise InputError(f"{source}: a camera is a JSON object (width, height, hfov_deg, ...)")
         unknown = set(d) - set(cls.__dataclass_fields__)
@@ -96,11 +122,16 @@ class Camera:
             raise InputError(f"{source}: hfov_deg must be in 5..170")
         if np.allclose(cam.position, cam.look_at):
             raise InputError(f"{source}: position and look_at must differ")
+        if cam.shutter_s > 1.0 / cam.fps * 1.001:
+            raise InputError(f"{source}: shutter_s {cam.shutter_s} is longer than one frame (1/fps = "
+                             f"{1.0 / cam.fps:.4f} s)")
         return cam
 
     def save(self, path) -> Path:
+        """Write the camera JSON atomically."""
         return atomic_write_text(path, json.dumps(self.to_json(), indent=1) + "\n")
 
     @classmethod
     def load(cls, path) -> "Camera":
+        """Read a camera JSON file (`InputError` when missing or malformed)."""
         return cls.from_json(read_json(path, "camera JSON"), source=str(path))

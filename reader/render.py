@@ -1,5 +1,11 @@
-"""Film a flight as a night camera would: the LED as a glowing point over a dark sky, sensor noise,
-distractor lights, and the video codec. Frames are BGR uint8 arrays (OpenCV's convention).
+"""Film a flight as a night camera would. Frames are BGR uint8 arrays (OpenCV's convention).
+
+The LED is a point source whose energy falls with the square of its distance and follows its colour; over
+each frame's shutter its path is integrated (motion blur), then the lens spreads it (a core, a wide glow)
+and the sensor clips it, with bloom where it saturates. The sky (gradient, stars, moon glow, city lights)
+and the sensor's gain, shot and read noise and hot pixels are drawn once into a small bank of background
+frames (compressed like a video codec would); each frame copies one and only touches the small regions
+where lights are. That keeps rendering far faster than real time.
 """
 from __future__ import annotations
 
@@ -16,181 +22,303 @@ from painter.errors import InputError
 from .camera import Camera
 
 SCENES = ("clear", "night", "city")
+DISTRACTOR_KINDS = ("beacon", "headlights", "streetlight")
 REF_DISTANCE_M = 6.0
+SATURATION = 255.0
+_CORE_PX = 1.2  # half-width of the LED's image core (optics + pixel footprint)
+_BLOCK = 16  # codec block alignment of the regions that are re-compressed
 
 
-def _sky(cam: Camera, scene: str, rng: np.random.Generator) -> np.ndarray:
+# --- the still scene and the sensor ---------------------------------------------------------------------
+
+def _sky(cam: Camera, scene: str, rng: np.random.Generator, moon: bool | None, stars: float) -> np.ndarray:
+    """Linear sky brightness (HxWx3 float32 BGR, sensor units at gain 1) of a scene."""
     h, w = cam.height, cam.width
     y = np.linspace(0, 1, h, dtype=np.float32)[:, None, None]
-    if scene == "clear":
-        top, bottom = np.array([40, 20, 10], np.float32), np.array([70, 45, 30], np.float32)
-    elif scene == "night":
-        top, bottom = np.array([14, 6, 3], np.float32), np.array([34, 22, 16], np.float32)
-    else:  # city: sky glow from below
-        top, bottom = np.array([20, 14, 12], np.float32), np.array([40, 60, 80], np.float32)
-    img = np.broadcast_to(top + (bottom - top) * y, (h, w, 3)).copy()
-    n_stars = {"clear": 250, "night": 120, "city": 25}[scene] * w * h // (1280 * 720)
-    sx, sy = rng.integers(0, w, n_stars), rng.integers(0, int(h * 0.8), n_stars)
-    img[sy, sx] += rng.uniform(40, 200, (n_stars, 1)).astype(np.float32)
-    if scene in ("night", "clear"):  # moon glow in a corner
-        cx, cy = int(w * rng.uniform(0.6, 0.95)), int(h * rng.uniform(0.05, 0.3))
+    top, bottom = {"clear": ([22, 12, 6], [46, 30, 20]), "night": ([8, 4, 2], [22, 15, 11]),
+                   "city": ([18, 14, 12], [38, 62, 90])}[scene]
+    top, bottom = np.float32(top), np.float32(bottom)
+    img = np.empty((h, w, 3), np.float32)
+    img[:] = top + (bottom - top) * y ** 1.5
+    n_stars = int({"clear": 300, "night": 140, "city": 25}[scene] * stars * w * h / (1280 * 720))
+    if n_stars:
+        sx, sy = rng.integers(0, w, n_stars), rng.integers(0, int(h * 0.85), n_stars)
+        mag = rng.pareto(1.6, n_stars).astype(np.float32) * 25 + 15
+        tint = rng.uniform(0.8, 1.2, (n_stars, 3)).astype(np.float32)
+        np.add.at(img, (sy, sx), (mag[:, None] * tint))
+    if moon if moon is not None else scene in ("clear", "night"):
+        cx, cy = w * rng.uniform(0.55, 1.05), h * rng.uniform(-0.15, 0.3)
         yy, xx = np.ogrid[:h, :w]
-        glow = np.exp(-((xx - cx) ** 2 + (yy - cy) ** 2) / (2 * (0.12 * w) ** 2)).astype(np.float32)
-        img += glow[..., None] * np.array([30, 32, 34], np.float32)
-    if scene == "city":  # windows and street lamps along the bottom
-        for _ in range(60 * w // 1280):
-            x0, y0 = rng.integers(0, w), rng.integers(int(h * 0.8), h)
-            col = rng.choice([[80, 180, 255], [200, 220, 255], [60, 120, 230]])
-            cv2.circle(img, (int(x0), int(y0)), int(rng.integers(1, 4)), [float(c) for c in col], -1)
-    img = cv2.GaussianBlur(img, (0, 0), 0.7)
-    return np.clip(img, 0, 255).astype(np.uint8)
+        r2 = ((xx - cx) ** 2 + (yy - cy) ** 2).astype(np.float32) / (0.15 * w) ** 2
+        glow = np.exp(-0.5 * r2) * 30 + 6 / (1 + r2)
+        img += glow[..., None] * np.float32([30, 32, 34]) / 30
+    if scene == "city":
+        _city(img, rng)
+    return cv2.GaussianBlur(img, (0, 0), 0.6)
+
+
+def _city(img: np.ndarray, rng: np.random.Generator) -> None:
+    """A skyline along the bottom: dark buildings with lit windows, and street lamps."""
+    h, w = img.shape[:2]
+    x = 0
+    while x < w:
+        bw, bh = int(rng.integers(w // 30, w // 10)), int(rng.uniform(0.06, 0.2) * h)
+        y0 = h - bh
+        img[y0:, x:x + bw] *= 0.35
+        for wy in range(y0 + 4, h - 3, max(4, h // 90)):
+            for wx in range(x + 3, x + bw - 3, max(4, w // 160)):
+                if rng.random() < 0.3:
+                    col = np.float32(rng.choice([[90, 190, 255], [200, 220, 240], [60, 140, 230]]))
+                    img[wy:wy + 2, wx:wx + 2] = col * rng.uniform(0.4, 1.0)
+        x += bw + int(rng.integers(0, w // 40))
+    lamps = np.zeros((h, w), np.float32)
+    for _ in range(max(3, w // 120)):
+        lx, ly = int(rng.integers(0, w)), int(rng.uniform(0.82, 0.97) * h)
+        cv2.circle(lamps, (lx, ly), max(1, w // 700), 1.0, -1, cv2.LINE_AA)
+    glow = cv2.GaussianBlur(lamps, (0, 0), max(2.0, w / 250)) * 6 + lamps
+    img += glow[..., None] * np.float32([90, 190, 330])
+
+
+class Sensor:
+    """Gain, shot noise, read noise and hot pixels of the camera's sensor, in 8-bit units.
+
+    A signal `s` (at gain 1) becomes `gain * s` with noise of standard deviation
+    sqrt(shot * gain * (gain * s) + (gain * read)^2), then is clipped at saturation.
+    """
+
+    def __init__(self, cam: Camera, rng: np.random.Generator, *, gain: float, read: float, shot: float,
+                 hot_pixels: float):
+        self.gain, self.read, self.shot = gain, read, shot
+        n_hot = int(round(hot_pixels * cam.width * cam.height / 1e6))
+        flat = rng.choice(cam.width * cam.height, n_hot, replace=False) if n_hot else np.zeros(0, int)
+        self.hot = np.unravel_index(flat, (cam.height, cam.width))
+        self.hot_level = rng.uniform(120, 400, n_hot).astype(np.float32) * gain
+
+    def expose(self, signal: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """Sensor response (float32, unclipped) to a linear `signal` at gain 1."""
+        s = signal * np.float32(self.gain)
+        sd = np.sqrt(np.float32(self.shot * self.gain) * np.maximum(s, 0) + np.float32((self.gain * self.read) ** 2))
+        return s + sd * rng.standard_normal(s.shape, dtype=np.float32)
+
+
+def _codec(img: np.ndarray, quality: int | None) -> np.ndarray:
+    """The blocking and smoothing of a lossy codec (a JPEG round trip at `quality`)."""
+    if quality is None or img.size == 0:
+        return img
+    ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
+    return cv2.imdecode(buf, cv2.IMREAD_COLOR) if ok else img
+
+
+def _background_bank(cam: Camera, sky: np.ndarray, sensor: Sensor, rng, n: int, quality) -> list[np.ndarray]:
+    """`n` noisy, compressed still frames of the scene; each video frame starts as a copy of one."""
+    bank = []
+    for _ in range(n):
+        f = sensor.expose(sky, rng)
+        f[sensor.hot] += sensor.hot_level[:, None]
+        bank.append(_codec(np.clip(f, 0, 255).astype(np.uint8), quality))
+    return bank
+
+
+# --- lights ----------------------------------------------------------------------------------------------
+
+def _splat(frame: np.ndarray, paths: list[np.ndarray], bgr: np.ndarray, energy: float, sensor: Sensor, rng,
+           quality, glow: float = 0.35, halo_px: float = 5.0, core_px: float = _CORE_PX) -> None:
+    """Add lights that moved along pixel paths `paths` ((K,2) each) during the exposure to `frame`, in place.
+
+    `energy` is the light's total signal (gain 1, 8-bit units) had it stood still on one core; spread along
+    its path it gets dimmer per pixel; `bgr` is its colour 0..1. Saturated pixels bloom into their neighbours and turn whiter.
+    """
+    h, w = frame.shape[:2]
+    pad = int(3 * halo_px + core_px) + 4
+    allpts = np.concatenate(paths)
+    lo = np.floor(allpts.min(axis=0)).astype(int) - pad
+    hi = np.ceil(allpts.max(axis=0)).astype(int) + pad
+    X0, Y0 = max(lo[0] // _BLOCK * _BLOCK, 0), max(lo[1] // _BLOCK * _BLOCK, 0)
+    X1, Y1 = min(-(-hi[0] // _BLOCK) * _BLOCK, w), min(-(-hi[1] // _BLOCK) * _BLOCK, h)
+    if X1 <= X0 or Y1 <= Y0:
+        return
+    core = np.zeros((Y1 - Y0, X1 - X0), np.float32)
+    length = 0.0
+    for uv in paths:
+        pts = np.round((uv - [X0, Y0]) * 16).astype(np.int32).reshape(-1, 1, 2)
+        length = float(np.sum(np.hypot(*np.diff(uv, axis=0).T))) if len(uv) > 1 else 0.0
+        if length < 0.5:
+            cv2.circle(core, tuple(int(v) for v in pts[0, 0]), int(core_px * 16), 1.0, -1, cv2.LINE_AA, shift=4)
+        else:
+            cv2.polylines(core, [pts], False, 1.0, max(1, int(round(2 * core_px))), cv2.LINE_AA, shift=4)
+    core = cv2.GaussianBlur(core, (0, 0), 0.7)
+    peak = energy * sensor.gain * (2 * core_px) / max(2 * core_px, length)
+    core *= np.float32(peak)
+    halo = cv2.GaussianBlur(core, (0, 0), halo_px) * np.float32(glow * halo_px / 2)
+    excess = np.maximum(core - SATURATION, 0)
+    bloom = cv2.GaussianBlur(excess, (0, 0), 2.0) * np.float32(0.6) if peak > SATURATION else None
+    bgr = np.asarray(bgr, np.float32)
+    tint = bgr * np.float32(0.85) + np.float32(0.15 * bgr.mean())  # colour crosstalk of the Bayer filter
+    light = (core + halo)[..., None] * tint
+    if bloom is not None:
+        light += bloom[..., None] * (np.float32(0.5) + 0.5 * tint)
+        light += np.minimum(excess, 3 * SATURATION)[..., None] * np.float32(0.25)  # clipped cores go white
+    sd = np.sqrt(np.float32(sensor.shot * sensor.gain) * light)
+    light += sd * rng.standard_normal(light.shape, dtype=np.float32)
+    out = np.clip(frame[Y0:Y1, X0:X1].astype(np.float32) + light, 0, 255).astype(np.uint8)
+    frame[Y0:Y1, X0:X1] = _codec(out, quality)
 
 
 @dataclass
 class Distractor:
+    """A light that is not the drone: a crossing aircraft beacon, car headlights or a flickering lamp."""
+
     kind: str
-    p0: np.ndarray
-    p1: np.ndarray
-    color: tuple
-    period_s: float
-    radius: int
+    p0: np.ndarray  # pixel position at the start of its crossing
+    p1: np.ndarray  # ... and at its end
+    start_s: float
+    cross_s: float  # how long one crossing takes (repeats)
+    bgr: tuple
+    energy: float
+    period_s: float = 1.0
+    phase: float = 0.0
+    core_px: float = _CORE_PX
+    halo_px: float = 4.0
 
-    def position(self, t: float, duration: float) -> np.ndarray:
-        return self.p0 + (self.p1 - self.p0) * (t / max(duration, 1e-6))
+    def positions(self, ts: np.ndarray) -> np.ndarray:
+        """Pixel positions at times `ts` (its crossing repeats every `cross_s`)."""
+        a = ((ts - self.start_s) / self.cross_s) % 1.0
+        return self.p0 + (self.p1 - self.p0) * a[:, None]
 
-    def on(self, t: float, rng: np.random.Generator) -> float:
-        if self.kind == "beacon":
-            return 1.0 if (t % self.period_s) < 0.12 else 0.0
-        if self.kind == "streetlight":
-            return float(rng.uniform(0.3, 1.0)) if rng.random() < 0.9 else 0.0
+    def level(self, t: float, rng: np.random.Generator) -> float:
+        """Brightness 0..1 of the light at frame time `t`."""
+        if self.kind == "beacon":  # anti-collision strobe: a short flash every period
+            return 1.0 if ((t + self.phase) % self.period_s) < 0.1 else 0.06
+        if self.kind == "streetlight":  # a failing lamp: flickers and drops out now and then
+            return float(rng.uniform(0.5, 1.0)) if rng.random() < 0.85 else float(rng.uniform(0.0, 0.15))
         return 1.0
 
 
-def _distractors(n: int, cam: Camera, rng: np.random.Generator) -> list[Distractor]:
+def make_distractors(n: int, cam: Camera, rng: np.random.Generator, kinds=DISTRACTOR_KINDS) -> list[Distractor]:
+    """`n` distractor lights, cycling through `kinds`, placed at random in the picture."""
     out, w, h = [], cam.width, cam.height
     for i in range(n):
-        kind = ("beacon", "headlights", "streetlight")[i % 3]
+        kind = kinds[i % len(kinds)]
+        if kind not in DISTRACTOR_KINDS:
+            raise InputError(f"distractor kind must be one of {', '.join(DISTRACTOR_KINDS)}, got {kind!r}")
         if kind == "beacon":
-            y = rng.uniform(0.05, 0.35) * h
-            p0, p1 = np.array([-20, y]), np.array([w + 20, y + rng.uniform(-0.1, 0.1) * h])
+            y = rng.uniform(0.05, 0.4) * h
+            p0, p1 = np.array([-0.05 * w, y]), np.array([1.05 * w, y + rng.uniform(-0.15, 0.15) * h])
             if rng.random() < 0.5:
                 p0, p1 = p1, p0
-            out.append(Distractor(kind, p0, p1, (60, 60, 255), rng.uniform(0.8, 1.5), 3))
+            out.append(Distractor(kind, p0, p1, rng.uniform(-20, 0), rng.uniform(15, 40), (0.25, 0.25, 1.0),
+                                  rng.uniform(400, 1200), rng.uniform(0.9, 1.5), rng.uniform(0, 1)))
         elif kind == "headlights":
-            y = rng.uniform(0.88, 0.98) * h
-            out.append(Distractor(kind, np.array([rng.uniform(-0.2, 0.3) * w, y]),
-                                  np.array([rng.uniform(0.7, 1.2) * w, y]), (210, 240, 255), 1.0, 4))
+            y = rng.uniform(0.9, 0.98) * h
+            p0, p1 = np.array([-0.1 * w, y]), np.array([1.1 * w, y + rng.uniform(-0.02, 0.02) * h])
+            if rng.random() < 0.5:
+                p0, p1 = p1, p0
+            out.append(Distractor(kind, p0, p1, rng.uniform(-10, 0), rng.uniform(4, 12), (0.85, 0.95, 1.0),
+                                  rng.uniform(800, 2000), core_px=2.0, halo_px=6.0))
         else:
-            p = np.array([rng.uniform(0.05, 0.95) * w, rng.uniform(0.6, 0.9) * h])
-            out.append(Distractor(kind, p, p, (90, 200, 255), 1.0, 5))
+            p = np.array([rng.uniform(0.05, 0.95) * w, rng.uniform(0.55, 0.9) * h])
+            out.append(Distractor(kind, p, p, 0.0, 1.0, (0.35, 0.75, 1.0), rng.uniform(400, 900), core_px=2.5,
+                                  halo_px=7.0))
     return out
 
 
-def _noise_bank(cam: Camera, rng: np.random.Generator, level: float, n: int = 6):
-    """Pre-drawn sensor noise (read noise + hot pixels) as uint8 pairs to add and subtract per frame."""
-    bank = []
-    for _ in range(n):
-        z = rng.normal(0, level, (cam.height, cam.width, 1)).astype(np.float32)
-        z = np.repeat(z, 3, axis=2) + rng.normal(0, level * 0.4, (cam.height, cam.width, 3)).astype(np.float32)
-        pos = np.clip(z, 0, 255).astype(np.uint8)
-        neg = np.clip(-z, 0, 255).astype(np.uint8)
-        bank.append((pos, neg))
-    hot = rng.integers(0, cam.height * cam.width, max(1, cam.height * cam.width // 20000))
-    return bank, np.unravel_index(hot, (cam.height, cam.width))
+def _led_energy(dist_m: np.ndarray, led: float) -> np.ndarray:
+    """The LED's signal falls with the square of its distance."""
+    return led * (REF_DISTANCE_M / np.maximum(dist_m, 0.3)) ** 2
 
+
+# --- the video -------------------------------------------------------------------------------------------
 
 def render_frames(log: FlightLog, cam: Camera | None = None, *, scene: str = "night", distractors: int = 0,
-                  seed: int = 0, noise: float = 3.0, gain: float = 1.0, start_s: float | None = None,
-                  end_s: float | None = None):
-    """Yield the video frames of `log` as seen by `cam`: the LED integrated over each frame's shutter."""
+                  seed: int = 0, noise: float = 2.5, gain: float = 1.0, shot: float = 0.4,
+                  hot_pixels: float = 40.0, led: float = 900.0, moon: bool | None = None, stars: float = 1.0,
+                  distractor_kinds=DISTRACTOR_KINDS, codec_quality: int | None = 85, bank: int = 6,
+                  start_s: float | None = None, end_s: float | None = None):
+    """Yield the video frames of `log` as seen by `cam` (HxWx3 uint8 BGR, a new array each frame).
+
+    noise: read noise (8-bit units at gain 1); gain: sensor gain (brightens signal and noise); shot: shot
+    noise scale; hot_pixels: per megapixel; led: the LED's signal at 6 m standing still for a 1/30 s exposure (255 = saturated);
+    moon: moon glow (None = the scene's default); stars: star density factor; codec_quality: JPEG-like
+    compression of every frame (None = none; a video file adds its own); bank: background frames drawn.
+    Frame i shows the exposure that ends at start_s + i / fps.
+    """
     cam = cam or Camera()
     if scene not in SCENES:
         raise InputError(f"scene must be one of {', '.join(SCENES)}, got {scene!r}")
+    if distractors < 0 or noise < 0 or gain <= 0 or shot < 0 or bank < 1:
+        raise InputError("render needs distractors >= 0, noise >= 0, gain > 0, shot >= 0, bank >= 1")
     rng = np.random.default_rng(seed)
-    sky = _sky(cam, scene, rng)
-    bank, hot = _noise_bank(cam, rng, noise)
-    dis = _distractors(distractors, cam, rng)
-    t0 = log.t[0] if start_s is None else start_s
-    t1 = log.t[-1] if end_s is None else end_s
-    n = int(np.floor((t1 - t0) * cam.fps)) + 1
-    uv_all, front = cam.project(log.xyz)
-    dist = cam.distance_to(log.xyz)
-    bright = np.clip((REF_DISTANCE_M / np.maximum(dist, 0.3)) ** 2, 0, 4) * gain
-    sub = 8
+    sensor = Sensor(cam, rng, gain=gain, read=noise, shot=shot, hot_pixels=hot_pixels)
+    frames_bank = _background_bank(cam, _sky(cam, scene, rng, moon, stars), sensor, rng, bank, codec_quality)
+    dis = make_distractors(distractors, cam, rng, distractor_kinds)
+    t0 = float(log.t[0]) if start_s is None else float(start_s)
+    t1 = float(log.t[-1]) if end_s is None else float(end_s)
+    n = max(int(np.floor((t1 - t0) * cam.fps + 1e-9)) + 1, 0)
+    shutter = min(cam.shutter_s, 1.0 / cam.fps)
+    uv_all, valid = cam.project(log.xyz)
+    energy = _led_energy(cam.distance_to(log.xyz), led)
+    lit_all = log.led_on & valid
+    px_speed = np.hypot(*np.gradient(uv_all, log.t, axis=0).T)
+    last = -1
     for i in range(n):
         t = t0 + i / cam.fps
-        frame = sky.copy()
-        ts = np.linspace(t - cam.shutter_s, t, sub)
-        idx = np.clip(np.searchsorted(log.t, ts), 0, len(log.t) - 1)
-        lit = log.led_on[idx] & front[idx]
-        if lit.any():
-            uv = np.column_stack([np.interp(ts, log.t, uv_all[:, 0]), np.interp(ts, log.t, uv_all[:, 1])])[lit]
-            col = log.rgb[idx][lit].mean(axis=0) * bright[idx][lit].mean()
-            _draw_light(frame, uv, col)
+        k = int(rng.integers(bank - 1)) if bank > 1 else 0
+        k = k + (k >= last) if bank > 1 else 0  # never the same background twice in a row
+        last = k
+        frame = frames_bank[k].copy()
+        a, b = np.searchsorted(log.t, [t - shutter, t])
+        if b > 0 and a < len(log.t) and lit_all[max(a - 1, 0):b + 1].any():
+            sub = int(np.clip(np.ceil(px_speed[max(a - 1, 0):b + 1].max() * shutter), 2, 96))
+            ts = np.linspace(t - shutter, t, sub)
+            idx = np.clip(np.searchsorted(log.t, ts), 0, len(log.t) - 1)
+            on = log.led_on[idx] & valid[idx]
+            if on.any():
+                uv = np.column_stack([np.interp(ts, log.t, uv_all[:, 0]), np.interp(ts, log.t, uv_all[:, 1])])
+                rgb = log.rgb[idx][on].mean(axis=0)
+                e = float(energy[idx][on].mean()) * on.mean() * shutter * 30.0
+                _splat(frame, [uv[on]], rgb[::-1], e, sensor, rng, codec_quality)
         for d in dis:
-            a = d.on(t, rng)
-            if a > 0:
-                p = d.position(t - t0, t1 - t0)
-                if d.kind == "headlights":
-                    for dx in (-12, 12):
-                        _draw_light(frame, np.array([p + [dx, 0]]), np.array(d.color[::-1]) / 255 * a, d.radius)
-                else:
-                    _draw_light(frame, np.array([p]), np.array(d.color[::-1]) / 255 * a, d.radius)
-        pos, neg = bank[int(rng.integers(len(bank)))]
-        cv2.add(frame, pos, dst=frame)
-        cv2.subtract(frame, neg, dst=frame)
-        frame[hot] = 255
+            lev = d.level(t, rng)
+            if lev > 0:
+                ts = np.linspace(t - shutter, t, 4)
+                pos = d.positions(ts)
+                dxs = (-0.012 * cam.width, 0.012 * cam.width) if d.kind == "headlights" else (0.0,)
+                _splat(frame, [pos + [dx, 0] for dx in dxs], np.asarray(d.bgr), d.energy * lev, sensor, rng,
+                       codec_quality, glow=0.5, halo_px=d.halo_px, core_px=d.core_px)
         yield frame
 
 
-def _draw_light(frame: np.ndarray, uv: np.ndarray, rgb: np.ndarray, core: int = 2) -> None:
-    """A glowing light trail along pixel points `uv` with colour `rgb` (0..1, may exceed 1 = saturation)."""
-    h, w = frame.shape[:2]
-    pad = 14
-    x0, y0 = np.floor(uv.min(axis=0)).astype(int) - pad
-    x1, y1 = np.ceil(uv.max(axis=0)).astype(int) + pad
-    X0, Y0, X1, Y1 = max(x0, 0), max(y0, 0), min(x1, w), min(y1, h)
-    if X1 <= X0 or Y1 <= Y0:
-        return
-    roi = np.zeros((y1 - y0, x1 - x0), np.float32)
-    pts = np.round((uv - [x0, y0]) * 4).astype(np.int32).reshape(-1, 1, 2)
-    if len(pts) == 1:
-        cv2.circle(roi, tuple(int(v) for v in pts[0, 0]), core * 4, 1.0, -1, cv2.LINE_AA, shift=2)
-    else:
-        cv2.polylines(roi, [pts], False, 1.0, max(1, core * 2), cv2.LINE_AA, shift=2)
-    glow = cv2.GaussianBlur(roi, (0, 0), 4.0) * 2.5
-    light = np.maximum(roi, glow)[Y0 - y0:Y1 - y0, X0 - x0:X1 - x0]
-    bgr = np.asarray(rgb, np.float32)[::-1] * 255
-    add = np.clip(light[..., None] * bgr, 0, 255).astype(np.uint8)
-    core_white = np.clip(light - 1.0, 0, 1)[..., None] * 0  # saturation handled by clipping in cv2.add
-    region = frame[Y0:Y1, X0:X1]
-    cv2.add(region, add, dst=region)
-    del core_white
-
-
 def write_video(frames, path, fps: float, size: tuple[int, int] | None = None) -> int:
-    """Write frames to an MPEG-4 file atomically; returns the number of frames written."""
+    """Write frames to an MPEG-4 file ('mp4v'; 'MJPG' for .avi) atomically; returns the frame count.
+
+    Nothing is left at `path` unless every frame was written (a temporary file is renamed at the end).
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp{path.suffix or '.mp4'}")
+    suffix = path.suffix.lower() or ".mp4"
+    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp{suffix}")
+    fourcc = cv2.VideoWriter_fourcc(*("MJPG" if suffix == ".avi" else "mp4v"))
     writer = None
     n = 0
     try:
         for f in frames:
             if writer is None:
                 h, w = f.shape[:2]
-                writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"mp4v"), fps, (w, h))
+                writer = cv2.VideoWriter(str(tmp), fourcc, fps, (w, h))
                 if not writer.isOpened():
-                    raise InputError(f"{path}: OpenCV cannot write an MPEG-4 video here")
+                    raise InputError(f"{path}: OpenCV cannot write a {suffix} video here")
+                size = (w, h)
+            elif (f.shape[1], f.shape[0]) != size:
+                raise InputError(f"{path}: frame {n} is {f.shape[1]}x{f.shape[0]}, the video is {size[0]}x{size[1]}")
             writer.write(f)
             n += 1
-    except BaseException:
+        if writer is None:
+            raise InputError(f"{path}: no frames to write")
+        writer.release()
+        writer = None
+        os.replace(tmp, path)
+    finally:
         if writer is not None:
             writer.release()
         tmp.unlink(missing_ok=True)
-        raise
-    if writer is None:
-        raise InputError(f"{path}: no frames to write")
-    writer.release()
-    os.replace(tmp, path)
     return n
