@@ -26,11 +26,11 @@ class _Parser(argparse.ArgumentParser):
 def build_parser() -> argparse.ArgumentParser:
     from painter.commands import flight, fly, gesture
 
-    from .commands import demo, desk, station, video
+    from .commands import demo, desk, evaluate, station, video
 
     parser = _Parser(prog="dronelight", description="Drone light-painting as a rescue signal.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=_Parser)
-    for module in (gesture, flight, fly, video, station, demo, desk):
+    for module in (gesture, flight, fly, video, station, demo, evaluate, desk):
         module.register(sub)
     return parser
 

@@ -1,0 +1,70 @@
+"""The round-trip evaluation: seeded trials give the same figures on any number of workers; conditions parse strictly."""
+import json
+
+import numpy as np
+import pytest
+
+from painter.errors import InputError
+from reader.conditions import Conditions
+from reader.roundtrip import evaluate, plan_trials
+
+SMALL = {"width": 480, "height": 270, "distance_m": [5, 6], "letter_height_m": [0.8, 0.8]}
+
+
+def _strip(results):
+    return [{k: v for k, v in r.items() if k != "images"} for r in results]
+
+
+@pytest.mark.slow
+def test_trials_are_identical_for_one_or_two_workers():
+    one = evaluate(trials=2, letters="LV", conditions=SMALL, negatives=1, workers=1, seed=3)
+    two = evaluate(trials=2, letters="LV", conditions=SMALL, negatives=1, workers=2, seed=3)
+    assert _strip(one["results"]) == _strip(two["results"])
+    s = one["summary"]
+    assert s["trials"] == 2 and s["negative_trials"] == 1
+    assert set(s["per_symbol"]) == {"L", "V"}
+    for r in one["results"]:
+        if not r.get("negative") and r["rms_error_m"] is not None:
+            assert r["rms_error_m"] < 0.05  # the simulated drone really painted it
+
+
+def test_trials_are_balanced_over_symbols_and_seeded():
+    specs, negs = plan_trials(6, "SOS", "synthetic", Conditions().to_json(), 2, 7, False)
+    assert [s["symbol"] for s in specs] == ["S", "O", "S", "S", "O", "S"]
+    assert len(negs) == 2 and all(n["seed"] == 7 for n in negs)
+
+
+def test_conditions_draw_cameras_within_their_ranges():
+    cond = Conditions.from_json({"distance_m": [6, 7], "hfov_deg": [40, 45], "scene": ["city"]})
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        d = cond.draw(rng)
+        cam = d["camera"]
+        dist = np.linalg.norm(np.subtract(cam.position, cam.look_at))
+        assert 5.99 <= dist <= 7.01 or cam.position[2] == 0.3
+        assert 40 <= cam.hfov_deg <= 45 and d["scene"] == "city"
+        uv, front = cam.project(np.array([cam.look_at]))
+        assert front[0] and np.allclose(uv[0], [cam.width / 2, cam.height / 2], atol=1)
+
+
+@pytest.mark.parametrize("bad, message", [
+    ({"distance_m": [8, 5]}, "low <= high"),
+    ({"distance_m": 5}, "range"),
+    ({"scene": ["moon"]}, "scene"),
+    ({"wind": [0, 1]}, "unknown"),
+    ({"width": 10}, "width"),
+    ([1, 2], "object"),
+])
+def test_bad_conditions_are_refused(tmp_path, bad, message):
+    p = tmp_path / "c.json"
+    p.write_text(json.dumps(bad))
+    with pytest.raises(InputError, match=message):
+        Conditions.load(p)
+
+
+def test_shipped_condition_files_load():
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent / "datasets" / "conditions"
+    for name in ("default.json", "hard.json"):
+        Conditions.load(root / name)
