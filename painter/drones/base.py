@@ -1,0 +1,132 @@
+"""The one drone contract every real backend keeps: connect, pre-flight check, take off, fly a plan
+into a `FlightLog` built from telemetry, land, emergency stop, and always close the link.
+
+A backend subclasses `Drone` and fills in the `_`-free abstract methods; `fly(plan)` is the whole
+mission (pre-flight, take-off to the plan's first point, the plan, landing), so a real backend is a
+drop-in for `SimDrone`. On link loss during a flight the backend tells the vehicle to land (or stop)
+as far as the link still carries it, sets `link_lost`, and the log keeps what was received.
+"""
+from __future__ import annotations
+
+import abc
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..plan import FlightPlan
+from . import FlightLog
+
+
+class DroneError(OSError):
+    """A vehicle that cannot be reached, refuses a command or fails its pre-flight check."""
+
+
+@dataclass(frozen=True)
+class Preflight:
+    """What the pre-flight check saw: battery voltage, estimator health, arming state."""
+
+    battery_v: float
+    estimator_ok: bool
+    armed: bool
+    armable: bool
+
+    def problems(self, min_battery_v: float) -> list[str]:
+        """The reasons not to fly (empty when the vehicle is fit)."""
+        out = []
+        if not np.isfinite(self.battery_v) or self.battery_v < min_battery_v:
+            out.append(f"battery {self.battery_v:.2f} V is below {min_battery_v:.2f} V")
+        if not self.estimator_ok:
+            out.append("the position estimator has not converged")
+        if not (self.armed or self.armable):
+            out.append("the vehicle cannot be armed")
+        return out
+
+
+def led_events(plan: FlightPlan) -> list[tuple[float, tuple[float, float, float]]]:
+    """(plan time, colour) at every change of the plan's LED colour, the first sample included."""
+    try:  # the planner's own export, where it exists
+        from ..export import led_events as exported
+        return [(float(t), tuple(float(c) for c in rgb)) for t, rgb in exported(plan)]
+    except ImportError:
+        pass
+    out = [(float(plan.t[0]), tuple(float(c) for c in plan.rgb[0]))]
+    change = np.flatnonzero(np.any(np.diff(plan.rgb, axis=0) != 0, axis=1)) + 1
+    out += [(float(plan.t[i]), tuple(float(c) for c in plan.rgb[i])) for i in change]
+    return out
+
+
+class Drone(abc.ABC):
+    """A vehicle that flies `FlightPlan`s; use it as a context manager so the link always closes."""
+
+    name = "drone"
+    min_battery_v = 3.5
+    takeoff_speed_mps = 0.5
+
+    def __init__(self) -> None:
+        self.link_lost = False
+        self.flying = False
+
+    # --- what a backend provides -------------------------------------------------------------
+    @abc.abstractmethod
+    def connect(self) -> None:
+        """Open the link and wait until the vehicle answers (raises `DroneError`)."""
+
+    @abc.abstractmethod
+    def preflight(self) -> Preflight:
+        """Read battery, estimator and arming state from the vehicle."""
+
+    @abc.abstractmethod
+    def takeoff(self, position, duration_s: float) -> None:
+        """Arm, climb to `position` (world x, y, z in metres) and hover there; returns when it is reached."""
+
+    @abc.abstractmethod
+    def fly_plan(self, plan: FlightPlan) -> float:
+        """Fly the plan from its first point (already hovering there), switching the LED as it says;
+        returns the time on the telemetry clock at which the plan's t = 0 was flown."""
+
+    @abc.abstractmethod
+    def flight_log(self, plan_start_s: float = 0.0, text: str = "") -> FlightLog:
+        """Everything the telemetry reported since the link opened: position and LED state."""
+
+    @abc.abstractmethod
+    def land(self) -> None:
+        """Descend to the ground and stop the motors; returns when landed (or the link is gone)."""
+
+    @abc.abstractmethod
+    def emergency_stop(self) -> None:
+        """Stop the motors now, wherever the vehicle is."""
+
+    @abc.abstractmethod
+    def close(self) -> None:
+        """Close the link (idempotent)."""
+
+    # --- the mission -------------------------------------------------------------------------
+    def check(self) -> Preflight:
+        """The pre-flight check: raises `DroneError` naming what is wrong."""
+        pf = self.preflight()
+        problems = pf.problems(self.min_battery_v)
+        if problems:
+            raise DroneError(f"{self.name}: pre-flight check failed: {'; '.join(problems)}")
+        return pf
+
+    def fly(self, plan: FlightPlan) -> FlightLog:
+        """The whole mission: pre-flight check, take-off to the first point, the plan, landing."""
+        self.check()
+        start = plan.xyz[0]
+        self.takeoff(start, max(1.0, float(start[2]) / self.takeoff_speed_mps))
+        plan_start = self.fly_plan(plan)
+        if not self.link_lost:
+            self.land()
+        return self.flight_log(plan_start, plan.text)
+
+    def __enter__(self):
+        self.connect()
+        return self
+
+    def __exit__(self, exc_type, exc, tb):
+        try:
+            if self.flying and not self.link_lost:
+                self.land()  # an exception (Ctrl-C included) mid-flight: bring it down first
+        finally:
+            self.close()
+        return False
