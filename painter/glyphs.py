@@ -8,6 +8,7 @@ the cap height spanning y = 0..1; strokes are ordered and oriented the way a per
 from __future__ import annotations
 
 import functools
+import itertools
 import string
 from dataclasses import dataclass
 
@@ -61,43 +62,89 @@ class Glyph:
                    strokes=tuple(np.asarray(s, dtype=float).reshape(-1, 2) for s in d["strokes"]))
 
 
+JOIN_TOL = 0.03  # unit-box distance under which two stroke ends count as one point
+
+
+def _turn(a: np.ndarray, b: np.ndarray) -> float:
+    """Turning angle (rad) where polyline `a` continues into polyline `b` (a[-1] ~ b[0])."""
+    u, w = a[-1] - a[-2], b[1] - b[0]
+    c = np.dot(u, w) / max(np.linalg.norm(u) * np.linalg.norm(w), 1e-12)
+    return float(np.arccos(np.clip(c, -1, 1)))
+
+
+def _closed(s: np.ndarray) -> bool:
+    return len(s) > 3 and np.linalg.norm(s[0] - s[-1]) < JOIN_TOL
+
+
+def _merge_continuations(strokes: list[np.ndarray]) -> list[tuple[np.ndarray, int, bool]]:
+    """Join strokes whose ends meet, in either direction, the smoothest continuation first (as a pen goes on).
+
+    Returns (points, rank, forward, straight): rank is the font's index of the earliest stroke in the chain,
+    forward whether that stroke runs the font's way, straight whether the chain is all straight strokes.
+    """
+    chains = [(s, k, True, len(s) == 2) for k, s in enumerate(strokes) if len(s) >= 2]
+    while True:
+        best = None
+        for i, (a, ra_, fa, sa) in enumerate(chains):
+            for j, (b, rb_, fb, sb) in enumerate(chains):
+                if j <= i or _closed(a) or _closed(b):
+                    continue
+                for rev_a in (False, True):
+                    for rev_b in (False, True):
+                        pa, pb = (a[::-1] if rev_a else a), (b[::-1] if rev_b else b)
+                        if np.linalg.norm(pa[-1] - pb[0]) < JOIN_TOL:
+                            turn = _turn(pa, pb)
+                            if best is None or turn < best[0] - 1e-9:
+                                fwd = (fa != rev_a) if ra_ < rb_ else (fb != rev_b)
+                                best = (turn, i, j, (np.vstack([pa, pb[1:]]), min(ra_, rb_), fwd, sa and sb))
+        if best is None:
+            return chains
+        _, i, j, joined = best
+        chains = [c for k, c in enumerate(chains) if k not in (i, j)] + [joined]
+
+
 def _order_strokes(strokes: list[np.ndarray]) -> list[np.ndarray]:
-    """Join strokes that continue each other, then order greedily from the top-left, reversing where shorter."""
-    strokes = [s for s in strokes if len(s) >= 2]
-    merged = True
-    while merged:
-        merged = False
-        for i in range(len(strokes)):
-            for j in range(len(strokes)):
-                if i != j and np.allclose(strokes[i][-1], strokes[j][0], atol=1e-6):
-                    strokes[i] = np.vstack([strokes[i], strokes[j][1:]])
-                    del strokes[j]
-                    merged = True
-                    break
-            if merged:
-                break
-    if not strokes:
+    """Merge continuing strokes, then choose the order, direction and (for closed loops) start point with the
+    least pen-up travel. Ties go to the way people write: the font's direction, except that a chain of
+    joined straight strokes (M, N, W) starts at its left end, preferably the top; and the font's order."""
+    chains = _merge_continuations(strokes)
+    if not chains:
         return []
+    if len(chains) > 6:  # long words: the font's order
+        return [c[0] for c in sorted(chains, key=lambda c: c[1])]
+    best = None
+    for perm in itertools.permutations(range(len(chains))):
+        inversions = sum(chains[a][1] > chains[b][1] for x, a in enumerate(perm) for b in perm[x + 1:])
+        for flips in itertools.product((False, True), repeat=len(chains)):
+            if any(f and _closed(chains[k][0]) for k, f in zip(perm, flips)):
+                continue  # a loop keeps the font's direction; where it starts is chosen below
+            seq = [chains[k][0][::-1] if f else chains[k][0] for k, f in zip(perm, flips)]
+            manner = sum(0.3 * s[0, 0] + 0.1 * (1 - s[0, 1]) if chains[k][3] and len(s) > 2
+                         else 0.3 * (chains[k][2] == f) for k, f, s in zip(perm, flips, seq))
+            seq = [_rotate_loop(s, seq[n - 1][-1] if n else None, seq[n + 1] if n + 1 < len(seq) else None)
+                   if _closed(s) else s for n, s in enumerate(seq)]
+            cost = (sum(np.linalg.norm(b[0] - a[-1]) for a, b in zip(seq, seq[1:]))
+                    + manner + 0.05 * inversions)
+            if best is None or cost < best[0] - 1e-9:
+                best = (cost, seq)
+    return [np.array(s, dtype=float) for s in best[1]]
 
-    def start_score(p):  # people start at the top-left
-        return -p[1] * 2.0 + p[0]
 
-    remaining = list(strokes)
-    firsts = [(min(start_score(s[0]), start_score(s[-1])), k) for k, s in enumerate(remaining)]
-    k = min(firsts)[1]
-    s = remaining.pop(k)
-    if start_score(s[-1]) < start_score(s[0]):
-        s = s[::-1]
-    out = [s]
-    while remaining:
-        end = out[-1][-1]
-        best = min(((np.linalg.norm(c[0] - end), k, False) for k, c in enumerate(remaining)),
-                   default=None)
-        best_rev = min(((np.linalg.norm(c[-1] - end), k, True) for k, c in enumerate(remaining)))
-        d, k, rev = min(best, best_rev)
-        s = remaining.pop(k)
-        out.append(s[::-1].copy() if rev else s)
-    return out
+def _rotate_loop(loop: np.ndarray, prev_end, next_stroke) -> np.ndarray:
+    """Start a closed loop where the pen already is, or where the next stroke begins; alone, as the font does."""
+    pts = loop[:-1]
+    if prev_end is not None:
+        cost = np.linalg.norm(pts - prev_end, axis=1)
+        if next_stroke is not None:
+            cost = cost + np.linalg.norm(pts - next_stroke[0], axis=1)
+    elif next_stroke is not None:
+        cost = np.linalg.norm(pts - next_stroke[0], axis=1)
+    else:
+        return loop
+    k = int(np.argmin(cost))
+    if cost[k] > cost[0] - 0.05:  # not worth leaving the font's start point
+        return loop
+    return np.vstack([pts[k:], pts[:k], pts[k:k + 1]])
 
 
 @functools.lru_cache(maxsize=8)

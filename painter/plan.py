@@ -19,8 +19,13 @@ from .fileio import as_array, atomic_write_text, read_json
 
 RATE_HZ = 100.0
 DEFAULT_VOLUME = {"min": [-2.5, -2.5, 0.0], "max": [2.5, 2.5, 5.0]}
-CORNER_DEG = 35.0
-STROKE_HOLD_S = 0.15
+CORNER_DEG = 50.0            # a vertex turning more than this is a corner: the drone stops there
+STROKE_HOLD_S = 0.15         # LED on at rest at the end of each stroke
+LATERAL_SHARE = 0.75         # share of a_max that curves may use as centripetal acceleration
+SMOOTH_BOXES_S = (0.10, 0.05)  # time-smoothing kernels: jerk-continuous motion
+SMOOTH_REACH_S = 0.15        # how far in time the smoothing mixes speeds
+PATH_STEP_M = 0.002
+PEN_UP_DARK_MAX_S = 1.4      # inplace: no pen-up inside a character may keep the LED off longer (station cuts at 1.6 s)
 CHAR_GAP_S = 2.0  # LED off between characters, longer than any pen-up inside one, so a camera can cut the message in time
 LIMIT_TOLERANCE = 0.01
 
@@ -128,27 +133,35 @@ def validate(plan: FlightPlan, source: str = "plan") -> None:
 
 
 # --- the time law ---------------------------------------------------------------------------------
+#
+# Each rest-to-rest move (a pen-down piece between sharp corners, or a pen-up hop) is planned in three steps:
+# 1. geometry: the polyline with its gentle vertices rounded by tangent circular fillets (sharp corners, where
+#    the direction turns by more than CORNER_DEG, end the move: the drone stops there instead of cutting it);
+# 2. a curvature-aware speed profile along the arc length: v(s) <= v_max and v^2 kappa <= LATERAL_SHARE a_max
+#    (slow in tight curves), tangential acceleration within what the lateral part leaves of a_max, found by
+#    forward and backward passes (time-optimal under those limits);
+# 3. smoothing in time: the sampled 3-D positions are convolved with two box kernels, which makes the motion
+#    jerk-continuous (rest-to-rest with zero acceleration at both ends) and, as the kernels are positive with
+#    unit mass, can never raise the peak speed or the peak acceleration magnitude.
+# `painter.export.crazyflie_pieces` then fits 7th-order polynomial pieces (the Crazyflie's format) to it.
 
-def _min_jerk(tau: np.ndarray) -> np.ndarray:
-    return 10 * tau**3 - 15 * tau**4 + 6 * tau**5
+def _vertex_turns(p: np.ndarray) -> np.ndarray:
+    d = np.diff(p, axis=0)
+    d = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
+    return np.degrees(np.arccos(np.clip(np.sum(d[:-1] * d[1:], axis=1), -1, 1)))
 
 
-def _resample_polyline(p: np.ndarray, step: float) -> np.ndarray:
-    seg = np.linalg.norm(np.diff(p, axis=0), axis=1)
-    s = np.concatenate([[0], np.cumsum(seg)])
-    n = max(2, int(np.ceil(s[-1] / step)) + 1)
-    u = np.linspace(0, s[-1], n)
-    return np.column_stack([np.interp(u, s, p[:, k]) for k in range(p.shape[1])])
+def _dedupe(p: np.ndarray, eps: float = 1e-6) -> np.ndarray:
+    keep = np.concatenate([[True], np.linalg.norm(np.diff(p, axis=0), axis=1) > eps])
+    return p[keep]
 
 
 def _split_at_corners(p: np.ndarray, corner_deg: float = CORNER_DEG) -> list[np.ndarray]:
     """Cut a polyline where it turns by more than `corner_deg`: the drone stops there instead of cutting it."""
+    p = _dedupe(p)
     if len(p) < 3:
         return [p]
-    d = np.diff(p, axis=0)
-    d = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
-    cos = np.clip(np.sum(d[:-1] * d[1:], axis=1), -1, 1)
-    cuts = [i + 1 for i in np.nonzero(np.degrees(np.arccos(cos)) > corner_deg)[0]]
+    cuts = [i + 1 for i in np.nonzero(_vertex_turns(p) > corner_deg)[0]]
     pieces, start = [], 0
     for c in cuts + [len(p) - 1]:
         if c > start:
@@ -157,37 +170,104 @@ def _split_at_corners(p: np.ndarray, corner_deg: float = CORNER_DEG) -> list[np.
     return pieces
 
 
-def _smooth(p: np.ndarray, iters: int = 2) -> np.ndarray:
-    """Chaikin corner cutting with fixed end points: a polyline made smooth enough to fly."""
-    for _ in range(iters):
-        if len(p) < 3:
-            return p
-        q = np.empty((2 * (len(p) - 1), p.shape[1]))
-        q[0::2] = 0.75 * p[:-1] + 0.25 * p[1:]
-        q[1::2] = 0.25 * p[:-1] + 0.75 * p[1:]
-        p = np.vstack([p[:1], q[1:-1], p[-1:]])
+def _filleted_path(p: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray]:
+    """Points every ~`step` metres along polyline `p` with its inner vertices rounded by tangent circular
+    fillets, and the curvature (1/m) at each point. A fillet uses at most half of each adjacent edge."""
+    p = _dedupe(p)
+    if len(p) < 2:
+        return p[:1], np.zeros(1)
+    edges = np.diff(p, axis=0)
+    elen = np.linalg.norm(edges, axis=1)
+    u = edges / elen[:, None]
+    pts, kap = [p[0][None]], [np.zeros(1)]
+    cur = p[0]
+    for i in range(1, len(p) - 1):
+        a, b = u[i - 1], u[i]
+        theta = float(np.arccos(np.clip(np.dot(a, b), -1, 1)))
+        d = 0.5 * min(elen[i - 1], elen[i])
+        if theta < 1e-4:
+            continue
+        t_in, t_out = p[i] - a * d, p[i] + b * d
+        _line(pts, kap, cur, t_in, step)
+        r = d / np.tan(theta / 2)
+        n_in = b - a * np.dot(a, b)
+        n_in /= np.linalg.norm(n_in)  # towards the centre of the fillet
+        centre = t_in + n_in * r
+        m = max(2, int(np.ceil(r * theta / step)))
+        ang = np.linspace(0, theta, m + 1)[1:]
+        arc = centre + (-n_in[None] * np.cos(ang)[:, None] + a[None] * np.sin(ang)[:, None]) * r
+        pts.append(arc)
+        kap.append(np.full(m, 1.0 / r))
+        cur = t_out
+    _line(pts, kap, cur, p[-1], step)
+    return np.vstack(pts), np.concatenate(kap)
+
+
+def _line(pts: list, kap: list, a: np.ndarray, b: np.ndarray, step: float) -> None:
+    n = int(np.ceil(np.linalg.norm(b - a) / step))
+    if n >= 1:
+        s = np.linspace(0, 1, n + 1)[1:]
+        pts.append(a + (b - a) * s[:, None])
+        kap.append(np.zeros(n))
+
+
+def _speed_profile(path: np.ndarray, kappa: np.ndarray, v_max: float, a_max: float, share: float) -> np.ndarray:
+    """Fastest speed at each path point that starts and ends at rest, keeps v <= v_max, the lateral
+    acceleration v^2 kappa <= share * a_max and the total acceleration within a_max."""
+    ds = np.linalg.norm(np.diff(path, axis=0), axis=1)
+    cap = np.minimum(v_max, np.sqrt(share * a_max / np.maximum(kappa, 1e-9)))
+    # the time smoothing mixes neighbouring speeds: respect the tightest curve within reach
+    reach = int(np.ceil(SMOOTH_REACH_S * v_max / max(float(np.median(ds)) if len(ds) else 1.0, 1e-6)))
+    if reach > 0 and len(cap) > 1:
+        from scipy.ndimage import minimum_filter1d
+        cap = minimum_filter1d(cap, 2 * reach + 1, mode="nearest")
+    cap[0] = cap[-1] = 0.0
+    v = cap.copy()
+    for order in (range(1, len(v)), range(len(v) - 2, -1, -1)):
+        for j in order:
+            k = j - 1 if order.step == 1 else j + 1
+            lat = min(v[k] ** 2 * kappa[k], a_max)
+            at = np.sqrt(max(a_max**2 - lat**2, (0.3 * a_max) ** 2))
+            v[j] = min(v[j], np.sqrt(v[k] ** 2 + 2 * at * ds[min(j, k)]))
+    return v
+
+
+def _box_smooth(p: np.ndarray) -> np.ndarray:
+    """Convolve a rest-to-rest sampled path with the smoothing boxes; it grows by their length, ends at rest."""
+    for width in SMOOTH_BOXES_S:
+        n = max(1, int(round(width * RATE_HZ)))
+        if n == 1:
+            continue
+        padded = np.vstack([np.repeat(p[:1], n - 1, axis=0), p, np.repeat(p[-1:], n - 1, axis=0)])
+        k = np.ones(n) / n
+        p = np.column_stack([np.convolve(padded[:, j], k, mode="valid") for j in range(p.shape[1])])
     return p
 
 
 def _move(p: np.ndarray, v_max: float, a_max: float) -> tuple[np.ndarray, np.ndarray]:
-    """A rest-to-rest minimum-jerk traversal of polyline `p`; returns (dt-sampled times from 0, points)."""
-    p = _resample_polyline(p, 0.005)
-    seg = np.linalg.norm(np.diff(p, axis=0), axis=1)
-    s = np.concatenate([[0], np.cumsum(seg)])
-    length = s[-1]
-    if length < 1e-6:
+    """A smooth rest-to-rest traversal of polyline `p` within the limits; returns (times from 0, points) at
+    RATE_HZ. Checked numerically; where a check fails the move is replanned with more margin."""
+    p = _dedupe(np.asarray(p, float))
+    if len(p) < 2 or np.linalg.norm(p[-1] - p[0]) + np.linalg.norm(np.diff(p, axis=0), axis=1).sum() < 1e-6:
         return np.array([0.0]), p[:1]
-    # peak speed of a min-jerk move is 1.875 L/T, peak tangential acceleration 5.774 L/T^2
-    T = max(1.875 * length / v_max, np.sqrt(5.774 * length / a_max), 0.1)
-    for _ in range(60):
-        n = max(2, int(np.ceil(T * RATE_HZ)) + 1)
-        tt = np.linspace(0, T, n)
-        u = _min_jerk(tt / T) * length
-        pts = np.column_stack([np.interp(u, s, p[:, k]) for k in range(p.shape[1])])
+    path, kappa = _filleted_path(p, PATH_STEP_M)
+    v_lim, a_lim, share = v_max * 0.995, a_max * 0.97, LATERAL_SHARE
+    for _ in range(12):
+        v = _speed_profile(path, kappa, v_lim, a_lim, share)
+        ds = np.linalg.norm(np.diff(path, axis=0), axis=1)
+        s = np.concatenate([[0], np.cumsum(ds)])
+        tj = np.concatenate([[0], np.cumsum(2 * ds / np.maximum(v[1:] + v[:-1], 1e-9))])
+        n = int(np.ceil(tj[-1] * RATE_HZ)) + 1
+        tt = np.arange(n) / RATE_HZ
+        sk = np.interp(tt, tj, s)
+        raw = np.column_stack([np.interp(sk, s, path[:, j]) for j in range(3)])
+        pts = _box_smooth(raw)
+        pts[0], pts[-1] = p[0], p[-1]
+        tt = np.arange(len(pts)) / RATE_HZ
         speed, acc = kinematics(tt, pts)
-        if speed.max() <= v_max * 0.995 and acc[2:-2].max(initial=0) <= a_max * 0.97:
+        if speed.max() <= v_max * 0.999 and acc.max() <= a_max * 0.995:
             return tt, pts
-        T *= 1.08
+        v_lim, a_lim, share = v_lim * 0.97, a_lim * 0.93, share * 0.9
     return tt, pts
 
 
@@ -276,9 +356,14 @@ def plan_text(text: str, *, height: float = 1.0, v_max: float = 1.0, a_max: floa
         for k, stroke in enumerate(strokes):
             if k > 0:
                 tt, pts = _move(np.vstack([ps[-1][-1], stroke[0]]), v_max, a_max)
+                if layout == "inplace" and tt[-1] > PEN_UP_DARK_MAX_S:
+                    raise InputError(
+                        f"a pen-up inside {tok!r} would keep the LED off {tt[-1]:.2f} s at letter height {height} m, "
+                        f"longer than the {PEN_UP_DARK_MAX_S} s allowed inside a character (the camera station cuts "
+                        f"characters at darkness); use a smaller --height or a higher --v-max/--a-max")
                 append(tt, pts, False)
             for piece in _split_at_corners(stroke):
-                tt, pts = _move(_smooth(piece), v_max, a_max)
+                tt, pts = _move(piece, v_max, a_max)
                 append(tt, pts, True)
             tt, pts = _hold(ps[-1][-1], STROKE_HOLD_S)
             append(tt, pts, True)
