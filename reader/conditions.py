@@ -42,7 +42,7 @@ class Conditions:
             raise InputError(f"{source}: conditions are a JSON object of ranges")
         unknown = set(d) - set(cls.__dataclass_fields__) - {"description"}
         if unknown:
-            raise InputError(f"{source}: unknown condition(s) {', '.join(sorted(unknown))}")
+            raise InputError(f"{source}: unknown condition(s) {', '.join(repr(k) for k in sorted(unknown))}")
         kw = {}
         for k, v in d.items():
             if k == "description":

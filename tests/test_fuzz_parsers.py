@@ -1,0 +1,107 @@
+"""Every parser, fed random and mutated input, either returns a valid object or raises InputError (one line).
+
+Never another exception: a garbled file must give the user a clear message, not a traceback.
+"""
+import json
+
+import numpy as np
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from painter.errors import InputError
+from painter.glove import ImuRecording, parse_recording_csv
+from painter.plan import FlightPlan, plan_text
+from reader.alarms import read_alarms
+from reader.camera import Camera
+from reader.conditions import Conditions
+
+EXAMPLES = 300
+FUZZ = settings(max_examples=EXAMPLES, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+
+_PLAN = json.dumps(plan_text("L").to_json())
+_CAMERA = json.dumps(Camera().to_json())
+_CONDITIONS = json.dumps(Conditions().to_json())
+_CSV = "".join(f"{a},{b},{c}\n" for a, b, c in np.random.default_rng(0).integers(-20000, 20000, (40, 3)))
+_ALARMS = "".join(json.dumps({"id": f"a{i}", "time": i, "station": "s", "message": "SOS", "rule": "SOS",
+                              "confidence": 0.9, "evidence": None}) + "\n" for i in range(3))
+
+json_values = st.recursive(
+    st.none() | st.booleans() | st.integers() | st.floats(allow_nan=True) | st.text(max_size=8),
+    lambda inner: st.lists(inner, max_size=5) | st.dictionaries(st.text(max_size=6), inner, max_size=5),
+    max_leaves=20)
+
+
+def mutated(text: str):
+    """Valid text cut short, with bytes replaced, or with a span deleted: what a torn or garbled file looks like."""
+    n = len(text)
+    return st.one_of(
+        st.integers(0, n).map(lambda k: text[:k]),
+        st.tuples(st.integers(0, n - 1), st.characters()).map(lambda a: text[:a[0]] + a[1] + text[a[0] + 1:]),
+        st.tuples(st.integers(0, n), st.integers(0, 50)).map(lambda a: text[:a[0]] + text[a[0] + a[1]:]),
+    )
+
+
+def _json_or_input_error(text, build):
+    try:
+        d = json.loads(text)
+    except ValueError:
+        return
+    try:
+        build(d)
+    except InputError as e:
+        assert "\n" not in str(e)
+
+
+@FUZZ
+@given(mutated(_PLAN))
+def test_plan_json_mutated(text):
+    _json_or_input_error(text, lambda d: FlightPlan.from_json(d, "plan.json"))
+
+
+@FUZZ
+@given(json_values)
+def test_plan_json_random(value):
+    _json_or_input_error(json.dumps(value), lambda d: FlightPlan.from_json(d, "plan.json"))
+
+
+@FUZZ
+@given(st.one_of(mutated(_CAMERA), json_values.map(json.dumps)))
+def test_camera_json(text):
+    _json_or_input_error(text, lambda d: Camera.from_json(d, "cam.json"))
+
+
+@FUZZ
+@given(st.one_of(mutated(_CONDITIONS), json_values.map(json.dumps)))
+def test_conditions_json(text):
+    _json_or_input_error(text, lambda d: Conditions.from_json(d, "conditions.json"))
+
+
+@FUZZ
+@given(st.one_of(mutated(_CSV), st.text(max_size=300)))
+def test_recording_csv(text):
+    try:
+        accel = parse_recording_csv(text, "s_1.csv")
+    except InputError as e:
+        assert "\n" not in str(e)
+        return
+    assert accel.ndim == 2 and accel.shape[1] == 3 and np.all(np.abs(accel) <= 2.0)
+    ImuRecording(accel=accel)
+
+
+@FUZZ
+@given(st.one_of(mutated(_ALARMS), st.text(max_size=200)))
+def test_alarm_jsonl(tmp_path_factory, text):
+    p = tmp_path_factory.mktemp("alarms") / "alarms.jsonl"
+    p.write_text(text)
+    try:
+        alarms = read_alarms(p)
+    except InputError as e:
+        assert "\n" not in str(e)
+        return
+    assert all(a.id for a in alarms)
+
+
+def test_a_torn_last_alarm_line_keeps_every_complete_alarm(tmp_path):
+    p = tmp_path / "alarms.jsonl"
+    p.write_text(_ALARMS + _ALARMS.splitlines()[0][:17])
+    assert [a.id for a in read_alarms(p)] == ["a0", "a1", "a2"]
