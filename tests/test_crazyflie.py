@@ -1,0 +1,134 @@
+"""The Crazyflie backend through the real cflib, over real UDP sockets, against the loopback Crazyflie."""
+from __future__ import annotations
+
+import json
+import threading
+
+import numpy as np
+import pytest
+
+from painter.drones import FlightLog, flight_metrics
+from painter.drones.base import DroneError
+from painter.drones.crazyflie import CrazyflieDrone, fit_pieces
+from painter.drones.loopback_crazyflie import LoopbackCrazyflie
+from painter.plan import plan_text
+from reader.cli import main
+
+pytest.importorskip("cflib")
+
+
+@pytest.fixture(scope="module")
+def plan_s():
+    return plan_text("S", height=0.5, base=0.5)
+
+
+@pytest.fixture
+def vehicle(udp_port, plan_s):
+    x, y, _ = plan_s.xyz[0]
+    v = LoopbackCrazyflie(port=udp_port, start=(x, y, 0.0)).start()
+    yield v
+    v.stop()
+
+
+def _switch_times(t, on):
+    return t[1:][np.diff(on.astype(int)) != 0]
+
+
+def test_pieces_follow_the_plan_and_fit_the_trajectory_memory(plan_s):
+    pieces = fit_pieces(plan_s)
+    assert 132 * len(pieces) <= 4096
+    assert sum(p[0] for p in pieces) == pytest.approx(plan_s.duration_s, abs=1e-6)
+    start, worst = plan_s.t[0], 0.0
+    for d, cx, cy, cz, _ in pieces:
+        inside = (plan_s.t >= start) & (plan_s.t <= start + d)
+        tau = plan_s.t[inside] - start
+        got = np.column_stack([np.polyval(c[::-1], tau) for c in (cx, cy, cz)])
+        worst = max(worst, float(np.max(np.linalg.norm(got - plan_s.xyz[inside], axis=1))))
+        start += d
+    assert worst < 0.005
+
+
+def test_fly_s_through_cflib_matches_plan_and_switches_led(vehicle, plan_s, tmp_path, capsys):
+    plan_path, log_path = tmp_path / "s.json", tmp_path / "flight.json"
+    plan_s.save(plan_path)
+    rc = main(["fly", "--plan", str(plan_path), "--backend", "crazyflie", "--uri",
+               f"udp://127.0.0.1:{vehicle.port}", "--log", str(log_path), "--json"])
+    assert rc == 0
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    for key in ("duration_s", "rms_error_m", "max_error_m", "max_speed_mps", "max_accel_mps2", "led_switches"):
+        assert key in out
+    assert out["rms_error_m"] <= 0.05
+    log = FlightLog.load(log_path)
+    assert log.backend == "crazyflie"
+    assert out == flight_metrics(plan_s, log)
+    # LED on where the stroke starts, off where it ends, on the telemetry clock
+    planned = _switch_times(plan_s.t, plan_s.led_on)
+    flown = _switch_times(log.t - log.plan_start_s, log.led_on)
+    assert out["led_switches"] == len(planned) == len(flown)
+    assert np.max(np.abs(flown - planned)) < 0.1
+    # and the vehicle itself showed it (its own record), and is back on the ground with motors off
+    t_up = next(t for t, e in vehicle.events if e == "takeoff")
+    hist = [h for h in vehicle.history if h[0] >= t_up]  # (before take-off it showed its boot animation)
+    hist_t = np.array([h[0] for h in hist])
+    lit = np.array([max(h[2]) > 0 for h in hist])
+    assert len(_switch_times(hist_t, lit)) == len(planned)
+    assert vehicle.position[2] < 0.02 and not vehicle.motors_on
+    assert any(e == "trajectory 1" for _, e in vehicle.events)
+
+
+def cut_after_start(vehicle, marker: str, seconds: float) -> threading.Thread:
+    """Cut the vehicle's link `seconds` after its event log shows `marker` (the plan has started)."""
+    def watch():
+        stop = threading.Event()
+        for _ in range(1000):
+            if any(e.startswith(marker) for _, e in list(vehicle.events)):
+                stop.wait(seconds)
+                vehicle.cut_link()
+                return
+            stop.wait(0.02)
+    th = threading.Thread(target=watch, daemon=True)
+    th.start()
+    return th
+
+
+def test_link_cut_mid_flight_lands_and_keeps_the_log(vehicle, plan_s, tmp_path):
+    watcher = cut_after_start(vehicle, "trajectory", 2.0)
+    with CrazyflieDrone(f"udp://127.0.0.1:{vehicle.port}", cache_dir=tmp_path / "cache") as drone:
+        log = drone.fly(plan_s)
+    watcher.join(timeout=1)
+    assert drone.link_lost
+    tp = log.t - log.plan_start_s
+    assert 1.5 < tp[-1] < plan_s.duration_s  # the log keeps what came before the cut, and stops there
+    wait = threading.Event()
+    for _ in range(100):  # the vehicle lands by itself
+        if not vehicle.motors_on:
+            break
+        wait.wait(0.05)
+    assert not vehicle.motors_on and vehicle.position[2] < 0.02
+    assert [e for _, e in vehicle.events if e.startswith("link lost")]
+
+
+def test_toc_cache_is_written_by_crc_and_reused(vehicle, tmp_path):
+    cache = tmp_path / "cache"
+    with CrazyflieDrone(f"udp://127.0.0.1:{vehicle.port}", cache_dir=cache) as drone:
+        pf = drone.preflight()
+    files = sorted(p.name for p in cache.glob("*.json"))
+    assert len(files) == 2  # the log and the parameter TOC, each under its CRC
+    assert pf.battery_v > 3.5 and pf.estimator_ok and pf.armable and not pf.armed
+    with CrazyflieDrone(f"udp://127.0.0.1:{vehicle.port}", cache_dir=cache) as drone:
+        assert drone.cf.log.toc.get_element_by_complete_name("stateEstimate.z") is not None
+        assert drone.cf.param.toc.get_element_by_complete_name("ring.effect") is not None
+    assert sorted(p.name for p in cache.glob("*.json")) == files
+
+
+def test_nobody_listening_is_a_one_line_error(udp_port, tmp_path, plan_s, capsys):
+    plan_path = tmp_path / "s.json"
+    plan_s.save(plan_path)
+    with pytest.raises(DroneError):
+        with CrazyflieDrone(f"udp://127.0.0.1:{udp_port}", cache_dir=tmp_path, connect_timeout_s=2):
+            pass
+    rc = main(["fly", "--plan", str(plan_path), "--backend", "crazyflie", "--uri", "bluetooth://x",
+               "--log", str(tmp_path / "f.json")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "--uri" in err[0]
+    assert not (tmp_path / "f.json").exists()
