@@ -38,6 +38,7 @@ class Desk:
                                           name="desk-http", daemon=True),
                          threading.Thread(target=self._tick, name="desk-tick", daemon=True)]
         self._last_stations = None
+        self._started = False
 
     @property
     def url(self) -> str:
@@ -46,6 +47,7 @@ class Desk:
 
     def start(self) -> "Desk":
         self.subscriber.start()
+        self._started = True
         for t in self._threads:
             t.start()
         return self
@@ -80,10 +82,12 @@ class Desk:
         self._stop.set()
         self.subscriber.stop()
         self.events.close()
-        self.httpd.shutdown()
+        if self._started:
+            self.httpd.shutdown()
         self.httpd.server_close()
         for t in self._threads:
-            t.join(2)
+            if t.is_alive():
+                t.join(2)
         self.store.close()
 
     def __enter__(self):

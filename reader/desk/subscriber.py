@@ -36,13 +36,14 @@ class AlarmSubscriber:
         self.heartbeat_topic = f"{heartbeat_root}/+/heartbeat"
         self.log = log or (lambda msg: None)
         self.rejected = 0
-        self.connected = threading.Event()
+        self.connected = threading.Event()  # set once the broker confirmed the subscriptions
         self.client = mqtt.Client(mqtt.CallbackAPIVersion.VERSION2, client_id=client_id or desk_client_id(store.path),
                                   clean_session=False)
         self.client.reconnect_delay_set(min_delay=1, max_delay=8)
         self.client.on_connect = self._on_connect
         self.client.on_disconnect = lambda c, u, f, rc, p=None: self.connected.clear()
         self.client.on_message = self._on_message
+        self.client.on_subscribe = lambda c, u, mid, codes, p=None: self.connected.set()
         self.client.connect_async(host, port, keepalive=10)
 
     def start(self) -> "AlarmSubscriber":
@@ -58,7 +59,6 @@ class AlarmSubscriber:
             self.log(f"desk: broker refused the connection: {reason_code}")
             return
         client.subscribe([(self.topic, 1), (self.heartbeat_topic, 0)])
-        self.connected.set()
 
     def _on_message(self, client, userdata, msg):
         try:
