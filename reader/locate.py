@@ -1,8 +1,9 @@
 """Find the painted trail in a long-exposure composite and normalise it to the CNN's input.
 
-The trail is bright, thick with glow and connected; clutter is stars (isolated points), hot pixels and
-straight streaks (a beacon or headlights crossing the frame). We subtract a smooth background, keep
-connected components that are neither tiny nor long straight lines, and crop their union with a margin.
+The trail is bright, thick with glow and connected; clutter is stars and hot pixels (isolated points),
+street lights and beacon flashes (small compact blobs) and straight streaks (a beacon or headlights
+crossing the frame). We subtract a smooth background, join nearby pieces of light (a dashed or broken
+trail), drop points, compact far blobs and long straight streaks, and crop what is left with a margin.
 """
 from __future__ import annotations
 
@@ -16,15 +17,18 @@ MARGIN = 0.12
 def foreground(img: np.ndarray) -> np.ndarray:
     """Grayscale light above a smooth local background (float32, 0..1)."""
     gray = img if img.ndim == 2 else img.max(axis=2)
-    gray = gray.astype(np.float32) / 255.0
-    small = cv2.resize(gray, None, fx=0.125, fy=0.125, interpolation=cv2.INTER_AREA)
-    bg = cv2.resize(cv2.medianBlur((small * 255).astype(np.uint8), 5).astype(np.float32) / 255.0,
-                    (gray.shape[1], gray.shape[0]), interpolation=cv2.INTER_LINEAR)
+    gray = gray.astype(np.float32) / 255.0 if gray.dtype == np.uint8 else gray.astype(np.float32)
+    h, w = gray.shape
+    if min(h, w) < 24:
+        return gray
+    small = cv2.resize(gray, (max(3, w // 8), max(3, h // 8)), interpolation=cv2.INTER_AREA)
+    med = cv2.medianBlur((np.clip(small, 0, 1) * 255).astype(np.uint8), 5).astype(np.float32) / 255.0
+    bg = cv2.resize(med, (w, h), interpolation=cv2.INTER_LINEAR)
     return np.clip(gray - bg, 0, 1)
 
 
-def _is_streak(stats_row, comp_mask: np.ndarray) -> bool:
-    """A long, thin, straight component: a light that crossed the frame, not a painted symbol."""
+def _is_streak(comp_mask: np.ndarray, touches_border: bool, frame_size: int) -> bool:
+    """A long, thin, straight component that crosses the frame: a passing light, not a painted symbol."""
     ys, xs = np.nonzero(comp_mask)
     if len(xs) < 20:
         return False
@@ -33,27 +37,34 @@ def _is_streak(stats_row, comp_mask: np.ndarray) -> bool:
     ev = np.linalg.eigvalsh(np.cov(pts.T))
     length = 4 * np.sqrt(max(ev[1], 1e-6))
     width = 4 * np.sqrt(max(ev[0], 1e-6))
-    return length > 120 and width < 0.06 * length
+    straight = width < 0.08 * length
+    return straight and (touches_border or length > 0.7 * frame_size)
 
 
-def locate(img: np.ndarray, threshold: float = 0.25) -> tuple[int, int, int, int] | None:
+def locate(img: np.ndarray, threshold: float | None = None, fg: np.ndarray | None = None
+           ) -> tuple[int, int, int, int] | None:
     """Bounding box [x, y, w, h] of the painted trail, or None when nothing is painted."""
-    fg = foreground(img)
+    fg = foreground(img) if fg is None else fg
+    if threshold is None:
+        threshold = float(np.clip(0.5 * np.percentile(fg[::2, ::2], 99.9), 0.12, 0.25))
     mask = (fg > threshold).astype(np.uint8)
     mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, np.ones((2, 2), np.uint8))
-    n, labels, stats, _ = cv2.connectedComponentsWithStats(mask, connectivity=8)
+    joined = cv2.dilate(mask, np.ones((5, 5), np.uint8))  # a dashed or broken trail is one piece
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(joined, connectivity=8)
+    H, W = fg.shape
     keep = []
     for k in range(1, n):
         x, y, w, h, area = stats[k]
-        if area < 25 or max(w, h) < 12:
+        lit = int(np.count_nonzero(mask[y:y + h, x:x + w] & (labels[y:y + h, x:x + w] == k)))
+        if lit < 20 or max(w, h) < 14:  # stars, hot pixels, specks
             continue
-        sub = labels[y:y + h, x:x + w] == k
-        if _is_streak(stats[k], sub):
+        border = x <= 1 or y <= 1 or x + w >= W - 1 or y + h >= H - 1
+        if _is_streak(labels[y:y + h, x:x + w] == k, border, max(H, W)):
             continue
-        keep.append((x, y, w, h, area))
+        keep.append((x, y, w, h, lit))
     if not keep:
         return None
-    # the symbol is the largest component and whatever lies close to it (a symbol may have parts)
+    # the symbol is the largest component and the non-compact pieces close to it (a broken trail)
     keep.sort(key=lambda r: -r[4])
     x, y, w, h, _ = keep[0]
     box = [x, y, x + w, y + h]
@@ -62,23 +73,35 @@ def locate(img: np.ndarray, threshold: float = 0.25) -> tuple[int, int, int, int
     while changed:
         changed = False
         for (a, b, c, d, _) in keep:
-            near = (a < box[2] + 0.6 * size and a + c > box[0] - 0.6 * size
-                    and b < box[3] + 0.6 * size and b + d > box[1] - 0.6 * size)
             inside = a >= box[0] and b >= box[1] and a + c <= box[2] and b + d <= box[3]
-            if near and not inside:
+            if inside:
+                continue
+            overlap = a < box[2] and a + c > box[0] and b < box[3] and b + d > box[1]
+            near = (a < box[2] + 0.5 * size and a + c > box[0] - 0.5 * size
+                    and b < box[3] + 0.5 * size and b + d > box[1] - 0.5 * size)
+            compact = max(c, d) < 0.3 * size
+            if overlap or (near and not compact):
                 box = [min(box[0], a), min(box[1], b), max(box[2], a + c), max(box[3], b + d)]
                 size = max(box[2] - box[0], box[3] - box[1])
                 changed = True
-    return int(box[0]), int(box[1]), int(box[2] - box[0]), int(box[3] - box[1])
+    # the dilation grew every piece by 2 px
+    x0, y0 = max(0, box[0] + 2), max(0, box[1] + 2)
+    x1, y1 = min(W, box[2] - 2), min(H, box[3] - 2)
+    return int(x0), int(y0), int(max(1, x1 - x0)), int(max(1, y1 - y0))
 
 
-def crop(img: np.ndarray, bbox, size: int = INPUT_SIZE) -> np.ndarray:
+def crop(img: np.ndarray, bbox, size: int = INPUT_SIZE, fg: np.ndarray | None = None) -> np.ndarray:
     """Square crop around `bbox` with a margin, as a (size,size) float32 image in 0..1 (the CNN input)."""
-    fg = foreground(img)
+    fg = foreground(img) if fg is None else fg
     x, y, w, h = bbox
     side = max(w, h) * (1 + 2 * MARGIN) + 4
     cx, cy = x + w / 2, y + h / 2
-    M = np.float32([[size / side, 0, size / 2 - cx * size / side], [0, size / side, size / 2 - cy * size / side]])
+    s = size / side
+    M = np.float32([[s, 0, size / 2 - cx * s], [0, s, size / 2 - cy * s]])
+    if s < 0.5:  # shrink in two steps so thin trails are averaged, not skipped
+        half = cv2.resize(fg, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA)
+        M = np.float32([[2 * s, 0, M[0, 2]], [0, 2 * s, M[1, 2]]])
+        fg = half
     out = cv2.warpAffine(fg, M, (size, size), flags=cv2.INTER_AREA, borderValue=0)
     return normalise(out)
 

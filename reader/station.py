@@ -1,5 +1,14 @@
-"""The camera station: watch frames, cut the painted message into characters by the LED-off gaps,
-composite and read each character, assemble the message and raise one alarm per message.
+"""The camera station: watch frames, follow the painting light, cut the message into characters by the
+LED-off gaps, composite and read each character, assemble the message and raise one alarm per message.
+
+Which light is the LED: every light above the background is tracked from frame to frame (nearest blob
+within a gate). A track becomes part of the painting once it has shone for `min_on_s` (a blinking
+beacon flashes shorter); lights that stay put (a street light, flickering or not) are learnt into a
+static-light map and ignored; a light that keeps moving steadily along a straight line for
+`mover_s` (headlights, a passing aircraft) is dropped with everything it drew, since a painted stroke
+slows to a stop at its ends. Once a character has been read, new tracks far from where the drone paints
+are ignored. Each track keeps its own small patches of light, so a character's composite holds only the
+painting light.
 
 Timing: a character ends after `char_gap_s` of darkness (the planner keeps the LED off longer than that
 between characters, and shorter inside one). To alarm quickly, after `peek_s` of darkness the station
@@ -18,6 +27,7 @@ from .alarms import Alarm, alarm_id, match_rule
 from .cnn import NONE, Reader, Reading
 
 WORD_RULES = ("SOS", "HELP")
+SCALE = 2  # lights are found on a half-resolution image
 
 
 @dataclass
@@ -58,82 +68,220 @@ def _message_text(symbols: list[str]) -> str:
     return " ".join(out.split())
 
 
+class Track:
+    """One light followed from frame to frame: where it was, when, and the light it left."""
+
+    def __init__(self, t: float, xy, box):
+        self.t0 = self.t1 = t
+        self.ts, self.xy = [t], [tuple(xy)]
+        self.box = list(box)  # x0, y0, x1, y1 in full-resolution pixels
+        self.patches = []  # (x0, y0, bgr patch of light above the background)
+        self.mover = False
+        self.checked_s = 0.0
+
+    @property
+    def on_s(self) -> float:
+        return self.t1 - self.t0
+
+    def add(self, t: float, xy, box) -> None:
+        self.t1 = t
+        self.ts.append(t)
+        self.xy.append(tuple(xy))
+        self.box = [min(self.box[0], box[0]), min(self.box[1], box[1]), max(self.box[2], box[2]),
+                    max(self.box[3], box[3])]
+
+    def fixed(self, radius: float = 4.0) -> bool:
+        """Has not moved since it appeared: a street light or another fixed lamp, not the drone."""
+        p = np.asarray(self.xy, float)
+        return float(np.abs(p - p[0]).max()) < radius
+
+    def steady_mover(self, window_s: float) -> bool:
+        """Moving on a straight line without ever slowing down over the last `window_s`: not a painted stroke."""
+        ts = np.asarray(self.ts)
+        sel = ts >= ts[-1] - window_s
+        p = np.asarray(self.xy, float)[sel]
+        if len(p) < 8:
+            return False
+        steps = np.linalg.norm(np.diff(p, axis=0), axis=1)
+        path = steps.sum()
+        chord = np.linalg.norm(p[-1] - p[0])
+        if chord < 30 or chord < 0.95 * path:
+            return False
+        k = max(2, len(steps) // 6)  # speed over sixths of the window
+        speeds = [steps[i:i + k].mean() for i in range(0, len(steps) - k + 1, k)]
+        return min(speeds) > 0.45 * float(np.mean(steps))
+
+
 class Station:
     """Feed it (time, frame) pairs; it calls each sink's `emit(alarm)` as alarms are raised."""
 
     def __init__(self, reader: Reader, *, station: str = "station-1", source: str = "", sinks=(),
                  evidence_dir=None, char_gap_s: float = 1.6, message_gap_s: float = 4.0, peek_s: float = 0.5,
-                 min_confidence: float = 0.5, threshold: int = 60, log=None):
+                 min_confidence: float = 0.5, threshold: int = 50, min_on_s: float = 0.2, mover_s: float = 1.5,
+                 fixed_s: float = 0.6, log=None):
         self.reader, self.station, self.source = reader, station, source
         self.sinks = list(sinks)
         self.evidence_dir = Path(evidence_dir) if evidence_dir else None
         self.char_gap_s, self.message_gap_s, self.peek_s = char_gap_s, message_gap_s, peek_s
         self.min_confidence, self.threshold = min_confidence, threshold
+        self.min_on_s, self.mover_s, self.fixed_s = min_on_s, mover_s, fixed_s
         self.log = log or (lambda msg: None)
-        self.bg = None
-        self.acc = None
-        self.seg_t0 = self.last_lit = None
+        self.shape = None
+        self.bg = self.bg3 = self.static = None
+        self.tracks: list[Track] = []  # lights seen lately
+        self.char_tracks: list[Track] = []  # the painting light of the character being painted
+        self.region = None  # where the drone paints this message (full-resolution box)
+        self.char_t0 = None
+        self.last_lit = None
         self.peeked = False
         self.message: Message | None = None
         self.messages: list[Message] = []
         self.alarms: list[Alarm] = []
         self.frames = 0
         self.skipped = 0
+        self.last_t = 0.0
 
     # --- per frame ------------------------------------------------------------------------------
     def feed(self, t: float, frame: np.ndarray | None) -> None:
-        if frame is None or frame.ndim != 3:
+        """Take one frame at video time `t` (a frame that failed to decode is logged and skipped)."""
+        if frame is None or not isinstance(frame, np.ndarray) or frame.ndim != 3 or frame.shape[2] != 3 \
+                or (self.shape is not None and frame.shape != self.shape):
             self.skipped += 1
             self.log(f"frame at {t:.2f}s could not be decoded; skipped")
             return
         self.frames += 1
-        b, g, r = cv2.split(frame)
-        gray = cv2.max(cv2.max(b, g), r)
+        self.last_t = t
+        gray = cv2.max(cv2.max(frame[..., 0], frame[..., 1]), frame[..., 2])
+        small = cv2.resize(gray, (frame.shape[1] // SCALE, frame.shape[0] // SCALE), interpolation=cv2.INTER_AREA)
         if self.bg is None:
-            self.bg = gray.astype(np.float32)
-            self.bg_u8 = frame.copy()
-        diff = cv2.subtract(gray, cv2.convertScaleAbs(self.bg))
-        lit = int(cv2.countNonZero(cv2.threshold(diff, self.threshold, 255, cv2.THRESH_BINARY)[1])) >= 2
-        if lit:
-            if self.acc is None:
-                self.acc = np.zeros_like(frame)
-                self.seg_t0 = t
-                if self.message is None:
-                    self.message = Message(t0=t)
-            cv2.max(self.acc, cv2.subtract(frame, self.bg_u8), dst=self.acc)
-            self.last_lit = t
-            self.peeked = False
-        else:
-            cv2.accumulateWeighted(gray, self.bg, 0.05)
-            if self.frames % 15 == 0:
-                self.bg_u8 = self._bg_frame(frame)
+            self._start(frame, small)
+        diff = cv2.subtract(small, cv2.convertScaleAbs(self.bg))
+        lit = cv2.threshold(diff, self.threshold, 255, cv2.THRESH_BINARY)[1]
+        near = cv2.dilate(lit, np.ones((7, 7), np.uint8))
+        cv2.accumulateWeighted(small, self.bg, 0.05, mask=cv2.bitwise_not(near))
+        if self.frames % 5 == 0:
+            cv2.accumulateWeighted(frame, self.bg3, 0.2, mask=cv2.bitwise_not(cv2.resize(near, gray.shape[::-1])))
+        cv2.accumulateWeighted(lit, self.static, 1 / 60)  # lights that stay put stay in this map
+        self._follow(t, frame, lit)
         self._tick(t)
 
-    def _bg_frame(self, frame: np.ndarray) -> np.ndarray:
-        # a colour background: the current dark frame blended into the old one
-        return cv2.addWeighted(self.bg_u8, 0.7, frame, 0.3, 0)
+    def _start(self, frame, small) -> None:
+        self.shape = frame.shape
+        self.bg = small.astype(np.float32)
+        self.bg3 = frame.astype(np.float32)
+        med = cv2.medianBlur(small, 9)
+        # lights already there when the station starts are taken as fixed until they prove otherwise
+        self.static = np.where(cv2.subtract(small, med) > self.threshold, 0.6 * 255, 0).astype(np.float32)
+
+    def _follow(self, t: float, frame: np.ndarray, lit: np.ndarray) -> None:
+        n, _, stats, cents = cv2.connectedComponentsWithStats(lit, connectivity=8)
+        H, W = frame.shape[:2]
+        gate = max(12.0, 0.05 * W / SCALE)
+        seen = set()
+        for k in range(1, n):
+            x, y, w, h, area = stats[k]
+            if area < 2:
+                continue
+            cx, cy = cents[k]
+            if self.static[int(cy), int(cx)] > 0.35 * 255:
+                continue
+            pad = 10
+            box = (max(0, (x - pad) * SCALE), max(0, (y - pad) * SCALE), min(W, (x + w + pad) * SCALE),
+                   min(H, (y + h + pad) * SCALE))
+            best, bd = None, gate
+            for tr in self.tracks:
+                if id(tr) in seen:
+                    continue
+                d = float(np.hypot(tr.xy[-1][0] - cx, tr.xy[-1][1] - cy))
+                if d < bd and t - tr.t1 < 0.25:
+                    best, bd = tr, d
+            if best is None:
+                best = Track(t, (cx, cy), box)
+                self.tracks.append(best)
+            else:
+                best.add(t, (cx, cy), box)
+            seen.add(id(best))
+            if best.mover:
+                continue
+            x0, y0, x1, y1 = box
+            best.patches.append((x0, y0, cv2.subtract(frame[y0:y1, x0:x1], cv2.convertScaleAbs(self.bg3[y0:y1, x0:x1]))))
+        for tr in self.tracks:
+            if not tr.mover and tr.on_s >= self.fixed_s and tr.fixed():
+                tr.mover, tr.patches = True, []
+                x, y = (int(v) for v in tr.xy[0])
+                cv2.circle(self.static, (x, y), 6, 255.0, -1)  # and stays fixed: ignore that spot from now on
+                self.log(f"fixed light at {x * SCALE},{y * SCALE} ignored (not the painting light)")
+            if not tr.mover and tr.on_s >= self.mover_s and tr.on_s - tr.checked_s >= 0.2:
+                tr.checked_s = tr.on_s
+                if tr.steady_mover(self.mover_s):
+                    tr.mover, tr.patches = True, []
+                    self.log(f"light moving steadily since {tr.t0:.1f}s ignored (not the painting light)")
+            if tr.on_s >= self.min_on_s and not tr.mover and tr not in self.char_tracks and self._in_region(tr):
+                self.char_tracks.append(tr)
+                if self.char_t0 is None:
+                    self.char_t0 = tr.t0
+                    if self.message is None:
+                        self.message = Message(t0=round(tr.t0, 1))
+        self.char_tracks = [tr for tr in self.char_tracks if not tr.mover]
+        self.tracks = [tr for tr in self.tracks if t - tr.t1 < 0.25 and len(tr.ts) < 100_000]
+        if self.char_tracks:
+            lit_t = max(tr.t1 for tr in self.char_tracks)
+            if self.last_lit is None or lit_t > self.last_lit:
+                self.peeked = False
+            self.last_lit = lit_t
+        elif self.char_t0 is not None:  # what was taken for the painting light turned out to be a passer-by
+            self.char_t0 = None
+            if self.message is not None and not self.message.chars:
+                self.message = None
+
+    def _in_region(self, tr: Track) -> bool:
+        if self.region is None:
+            return True
+        x0, y0, x1, y1 = self.region
+        s = max(x1 - x0, y1 - y0)
+        cx = (tr.box[0] + tr.box[2]) / 2
+        cy = (tr.box[1] + tr.box[3]) / 2
+        return x0 - 1.5 * s <= cx <= x1 + 1.5 * s and y0 - 0.75 * s <= cy <= y1 + 0.75 * s
 
     def _tick(self, t: float) -> None:
-        if self.acc is not None and self.last_lit is not None:
+        if self.char_tracks and self.last_lit is not None:
             dark = t - self.last_lit
             if dark >= self.char_gap_s:
                 self._close_char()
             elif dark >= self.peek_s and not self.peeked:
                 self.peeked = True
                 self._peek(t)
-        if self.message is not None and self.acc is None and self.last_lit is not None \
+        if self.message is not None and not self.char_tracks and self.last_lit is not None \
                 and t - self.last_lit >= self.message_gap_s:
             self._close_message(t)
 
     # --- characters and messages ----------------------------------------------------------------
-    def _read_current(self) -> Reading:
-        return self.reader.read(self.acc)
+    def _composite(self) -> tuple[np.ndarray, tuple]:
+        """The current character's composite (full frame) and the box holding its light."""
+        img = np.zeros(self.shape, np.uint8)
+        box = [self.shape[1], self.shape[0], 0, 0]
+        for tr in self.char_tracks:
+            for x0, y0, p in tr.patches:
+                roi = img[y0:y0 + p.shape[0], x0:x0 + p.shape[1]]
+                cv2.max(roi, p, dst=roi)
+            box = [min(box[0], tr.box[0]), min(box[1], tr.box[1]), max(box[2], tr.box[2]), max(box[3], tr.box[3])]
+        return img, tuple(box)
+
+    def _read_current(self) -> tuple[Reading, np.ndarray, tuple]:
+        img, (x0, y0, x1, y1) = self._composite()
+        s = max(x1 - x0, y1 - y0)
+        X0, Y0 = max(0, int(x0 - 0.3 * s)), max(0, int(y0 - 0.3 * s))
+        X1, Y1 = min(img.shape[1], int(x1 + 0.3 * s)), min(img.shape[0], int(y1 + 0.3 * s))
+        r = self.reader.read(img[Y0:Y1, X0:X1])
+        if r.bbox is not None:
+            r = Reading(r.symbol, r.confidence, r.topk, (r.bbox[0] + X0, r.bbox[1] + Y0, r.bbox[2], r.bbox[3]))
+        return r, img, (x0, y0, x1, y1)
 
     def _peek(self, t: float) -> None:
         """Read the character so far; if it completes a word rule, raise the alarm now."""
         if self.message is None or self.message.alarm is not None:
             return
-        r = self._read_current()
+        r, img, _ = self._read_current()
         symbols = self.message.symbols
         if r.symbol != NONE:
             symbols.append(r.symbol)
@@ -142,16 +290,22 @@ class Station:
         if rule in WORD_RULES:
             conf = min([c.reading.confidence for c in self.message.chars if c.reading.symbol != NONE] + [r.confidence])
             if conf >= self.min_confidence:
-                chars = self.message.chars + [Character(self.seg_t0, self.last_lit, self.acc.copy(), r)]
+                chars = self.message.chars + [Character(self.char_t0, self.last_lit, img, r)]
                 self._raise(text, rule, conf, t, chars)
 
     def _close_char(self) -> None:
-        r = self._read_current()
-        ch = Character(self.seg_t0, self.last_lit, self.acc, r)
+        r, img, box = self._read_current()
+        ch = Character(self.char_t0, self.last_lit, img, r)
         self.message.chars.append(ch)
         self.log(f"character {len(self.message.chars)} at {ch.t0:.1f}-{ch.t1:.1f}s read as {r.symbol} "
                  f"({r.confidence:.2f})")
-        self.acc = None
+        if r.symbol != NONE:
+            self.region = box if self.region is None else (min(self.region[0], box[0]), min(self.region[1], box[1]),
+                                                           max(self.region[2], box[2]), max(self.region[3], box[3]))
+        done = set(map(id, self.char_tracks))
+        self.tracks = [tr for tr in self.tracks if id(tr) not in done]
+        self.char_tracks = []
+        self.char_t0 = None
         self.peeked = False
         text = self.message.text
         rule = match_rule(text)
@@ -164,9 +318,11 @@ class Station:
         rule = match_rule(text)
         if rule and msg.alarm is None and msg.confidence >= self.min_confidence:
             self._raise(text, rule, msg.confidence, t, msg.chars)
-        self.messages.append(msg)
+        if msg.symbols:  # a message of nothing but unreadable light is not a message
+            self.messages.append(msg)
         self.log(f"message {text!r} ended at {t:.1f}s" + (f", alarm {msg.alarm.rule}" if msg.alarm else ""))
         self.message = None
+        self.region = None
 
     def _raise(self, text: str, rule: str, conf: float, t: float, chars) -> None:
         aid = alarm_id(self.station, self.source, self.message.t0, text)
@@ -178,8 +334,10 @@ class Station:
                     cv2.max(img, c.image, dst=img)
                 self.evidence_dir.mkdir(parents=True, exist_ok=True)
                 path = self.evidence_dir / f"alarm_{aid}.png"
-                if not cv2.imwrite(str(path), img):
+                tmp = path.with_name(f".{path.stem}.tmp.png")
+                if not cv2.imwrite(str(tmp), img):
                     raise OSError("cv2.imwrite failed")
+                tmp.replace(path)
                 evidence = str(path)
             except OSError as e:  # a full disk must not stop the alarm
                 self.log(f"evidence image not written ({e}); the alarm is raised without it")
@@ -192,12 +350,13 @@ class Station:
 
     def finish(self, t: float | None = None) -> None:
         """End of the stream: close what is open."""
-        t = t if t is not None else (self.last_lit or 0.0) + self.message_gap_s
-        if self.acc is not None:
+        t = t if t is not None else (self.last_lit or self.last_t) + self.message_gap_s
+        if self.char_tracks:
             self._close_char()
         if self.message is not None:
-            self._close_message(t)
+            self._close_message(max(t, self.last_t))
 
     def summary(self) -> dict:
+        """Frames seen, frames skipped, alarms raised, the messages read."""
         return {"frames": self.frames, "skipped_frames": self.skipped, "alarms": len(self.alarms),
                 "messages": [m.text for m in self.messages]}

@@ -1,9 +1,14 @@
 """The fast trail renderer: long-exposure images of painted symbols, without simulating a video.
 
-A glyph (one of several Hershey fonts, hand-drawn-like wobble, slant, perspective of a random camera,
-tracking wobble, missing stroke pieces) is drawn straight into a dark composite as a glowing trail, with
-stars, hot pixels, noise and distractor streaks; `none` images hold the clutter only. Every image goes
-through the same `locate` + `crop` as a real composite, so training sees what the reader will see.
+A glyph (one of several Hershey fonts, hand-drawn-like wobble and slant, tracking wobble, missing stroke
+pieces) is placed in the painting plane (x-z, metres), projected through a random camera (yaw, pitch,
+distance, field of view, lens distortion) and drawn straight into a dark composite as a glowing trail,
+with residual stars, hot pixels, noise haze, blur and distractor lights (beacon dashes, headlight
+streaks, street lights); `none` images hold the clutter only. Every image goes through the same
+`locate` + `crop` as a real composite, so training sees what the reader will see.
+
+`CONDITIONS` names the ranges; `HELD_OUT` are camera and noise ranges never used in training (for the
+benchmark).
 """
 from __future__ import annotations
 
@@ -13,19 +18,31 @@ import numpy as np
 from painter import glyphs as G
 
 from . import locate as L
+from .camera import Camera
 from .cnn import CLASSES, NONE
 
-FONTS = ("futural", "futuram", "rowmans", "timesr")
-TRAIN_FONTS = FONTS
+MAX_SIDE = 256
+FONTS = ("futural", "futural", "futuram", "rowmans", "rowmand", "timesr", "timesi")
+TRAIN = {"yaw_deg": (-50, 50), "pitch_deg": (-20, 35), "char_px": (36, 320), "hfov_deg": (35, 95),
+         "k1": (-0.3, 0.15), "noise": (0.0, 0.06), "fonts": FONTS}
+# conditions for the benchmark: camera angles, sizes and noise outside the training ranges
+HELD_OUT = {"yaw_deg": (50, 60), "pitch_deg": (35, 42), "char_px": (320, 380), "hfov_deg": (95, 110),
+            "k1": (-0.38, -0.3), "noise": (0.06, 0.08), "fonts": ("futural", "rowmans")}
 
 
-def _wobble(p: np.ndarray, rng, amp: float) -> np.ndarray:
+def _uniform(rng, lo_hi, signed: bool = False):
+    lo, hi = lo_hi
+    v = rng.uniform(lo, hi)
+    return -v if signed and rng.random() < 0.5 else v
+
+
+def _wobble(p: np.ndarray, rng, amp: float, n_ctrl: int | None = None) -> np.ndarray:
     """Smooth random displacement along the path (tracking error, hand-drawn variation)."""
     n = len(p)
-    k = max(2, n // 8)
-    ctrl = rng.normal(0, amp, (k, 2))
+    k = n_ctrl or max(2, n // 8)
+    ctrl = rng.normal(0, amp, (k, p.shape[1]))
     u = np.linspace(0, k - 1, n)
-    return p + np.column_stack([np.interp(u, np.arange(k), ctrl[:, j]) for j in range(2)])
+    return p + np.column_stack([np.interp(u, np.arange(k), ctrl[:, j]) for j in range(p.shape[1])])
 
 
 def _densify(p: np.ndarray, step: float = 0.01) -> np.ndarray:
@@ -33,11 +50,12 @@ def _densify(p: np.ndarray, step: float = 0.01) -> np.ndarray:
     s = np.concatenate([[0], np.cumsum(seg)])
     n = max(2, int(s[-1] / step) + 1)
     u = np.linspace(0, s[-1], n)
-    return np.column_stack([np.interp(u, s, p[:, 0]), np.interp(u, s, p[:, 1])])
+    return np.column_stack([np.interp(u, s, p[:, j]) for j in range(p.shape[1])])
 
 
-def symbol_strokes(name: str, rng, fonts=TRAIN_FONTS) -> list[np.ndarray]:
-    font = fonts[int(rng.integers(len(fonts)))] if len(name) == 1 else G.DEFAULT_FONT
+def symbol_strokes(name: str, rng, fonts=FONTS) -> list[np.ndarray]:
+    """Strokes of `name` in a random font of `fonts` (unit cap height, y up)."""
+    font = fonts[int(rng.integers(len(fonts)))]
     try:
         g = G.glyph(name, font)
     except Exception:
@@ -45,89 +63,153 @@ def symbol_strokes(name: str, rng, fonts=TRAIN_FONTS) -> list[np.ndarray]:
     return [s.copy() for s in g.strokes]
 
 
-def _clutter(img: np.ndarray, rng, streaks: bool = True) -> None:
-    h, w = img.shape[:2]
-    n_stars = int(rng.integers(0, 60))
-    ys, xs = rng.integers(0, h, n_stars), rng.integers(0, w, n_stars)
-    img[ys, xs] = np.maximum(img[ys, xs], rng.uniform(0.1, 0.9, n_stars)).astype(np.float32)
-    if streaks:
-        for _ in range(int(rng.integers(0, 3))):
-            a = rng.uniform(0, w, 2)
-            b = rng.uniform(0, w, 2)
-            if rng.random() < 0.5:  # beacon: a dashed line
-                n = int(rng.integers(5, 20))
-                for q in np.linspace(0, 1, n):
-                    c = a + (b - a) * q
-                    cv2.circle(img, (int(c[0]), int(c[1])), int(rng.integers(1, 3)), float(rng.uniform(0.4, 1)), -1)
-            else:
-                cv2.line(img, (int(a[0]), int(a[1])), (int(b[0]), int(b[1])), float(rng.uniform(0.3, 1)),
-                         int(rng.integers(1, 4)), cv2.LINE_AA)
+def _hand_variation(strokes, rng) -> list[np.ndarray]:
+    """Slant, aspect, rotation and a smooth wobble: the same letter as different hands and flights draw it."""
+    pts = np.vstack(strokes)
+    centre = (pts.min(axis=0) + pts.max(axis=0)) / 2
+    slant = np.tan(np.radians(rng.normal(0, 8)))
+    aspect = rng.uniform(0.75, 1.3)
+    rot = np.radians(rng.normal(0, 6))
+    cr, sr = np.cos(rot), np.sin(rot)
+    out = []
+    for s in strokes:
+        p = _densify(s - centre, 0.02)
+        p = _wobble(p, rng, rng.uniform(0.0, 0.02))
+        x = (p[:, 0] + slant * p[:, 1]) * aspect
+        y = p[:, 1]
+        out.append(np.column_stack([cr * x - sr * y, sr * x + cr * y]))
+    return out
 
 
-def render_composite(name: str | None, rng, size: int = 192) -> np.ndarray:
-    """A (size,size) float32 long exposure of symbol `name` (None = clutter only), 0..1."""
-    img = np.zeros((size, size), np.float32)
-    img += rng.uniform(0.02, 0.12)
-    if name is not None:
-        strokes = symbol_strokes(name, rng)
-        pts_all = np.vstack(strokes)
-        lo, hi = pts_all.min(axis=0), pts_all.max(axis=0)
-        scale = rng.uniform(0.35, 0.7) * size / max(hi[1] - lo[1], (hi[0] - lo[0]) * 0.8, 0.3)
-        slant = np.tan(np.radians(rng.normal(0, 7)))
-        rot = np.radians(rng.normal(0, 5))
-        aspect = rng.uniform(0.7, 1.3)
-        # a random camera: yaw foreshortens x, pitch foreshortens y, plus a mild perspective tilt
-        yaw, pitch = np.cos(np.radians(rng.uniform(-45, 45))), np.cos(np.radians(rng.uniform(-25, 25)))
-        cr, sr = np.cos(rot), np.sin(rot)
-        centre = (lo + hi) / 2
-        thick = max(1, int(round(rng.uniform(0.015, 0.07) * scale)))
-        glow = rng.uniform(0.8, 3.0)
-        inten = rng.uniform(0.5, 1.0)
-        layer = np.zeros_like(img)
-        off = rng.uniform(-0.1, 0.1, 2) * size
-        for s in strokes:
-            p = _densify(s - centre)
-            p = _wobble(p, rng, rng.uniform(0.0, 0.025))
-            x = (p[:, 0] + slant * p[:, 1]) * aspect * yaw
-            y = p[:, 1] * pitch
-            q = np.column_stack([cr * x - sr * y, sr * x + cr * y]) * scale
-            q = np.column_stack([q[:, 0] + size / 2 + off[0], size / 2 - q[:, 1] + off[1]])
-            if rng.random() < 0.08 and len(q) > 12:  # a missing piece (LED dropout, occlusion)
-                a = int(rng.integers(0, len(q) - 6))
-                q = np.vstack([q[:a], q[a + int(rng.integers(2, 6)):]]) if rng.random() < 0.5 else q[:a + 3]
-            cv2.polylines(layer, [np.round(q * 4).astype(np.int32).reshape(-1, 1, 2)], False, inten, thick,
+def random_camera(rng, cond=TRAIN, width: int = 640, height: int = 360) -> tuple[Camera, float]:
+    """A camera looking at a 1 m tall symbol centred at (0, 0, 1.5) from a random angle; and the pixel height."""
+    hfov = _uniform(rng, cond["hfov_deg"])
+    f = (width / 2) / np.tan(np.radians(hfov) / 2)
+    char_px = np.exp(_uniform(rng, np.log(cond["char_px"])))
+    dist = float(np.clip(f / char_px, 1.5, 80))
+    yaw, pitch = np.radians(_uniform(rng, cond["yaw_deg"], signed=True)), np.radians(_uniform(rng, cond["pitch_deg"]))
+    centre = np.array([0.0, 0.0, 1.5])
+    pos = centre + dist * np.array([np.sin(yaw) * np.cos(pitch), -np.cos(yaw) * np.cos(pitch), -np.sin(pitch)])
+    # the symbol anywhere in the middle of the frame: lens distortion bends it more off-centre
+    look = centre + rng.uniform(-0.25, 0.25, 3) * np.array([width / f * dist, 0, height / f * dist])
+    k1 = _uniform(rng, cond["k1"])
+    cam = Camera(width=width, height=height, hfov_deg=float(hfov), distortion=(k1, k1 * rng.uniform(-0.3, 0.3), 0, 0),
+                 position=tuple(pos), look_at=tuple(look))
+    return cam, char_px
+
+
+def _draw_trail(shape, pieces, rng, scale_px: float, zoom: float = 1.0) -> np.ndarray:
+    """A glowing trail along pixel polylines: a saturating core, a Gaussian glow, a random brightness."""
+    layer = np.zeros(shape, np.float32)
+    core = max(1, int(round(rng.uniform(0.008, 0.03) * scale_px + rng.uniform(0, 2) * zoom)))
+    for q in pieces:
+        if len(q) >= 2:
+            cv2.polylines(layer, [np.round(q * 4).astype(np.int32).reshape(-1, 1, 2)], False, 1.0, core,
                           cv2.LINE_AA, shift=2)
-        layer = np.maximum(layer, cv2.GaussianBlur(layer, (0, 0), glow) * 1.5)
-        img = np.maximum(img, layer)
+    sigma = max(0.6, rng.uniform(1.0, 5.0) * zoom)
+    glow = cv2.GaussianBlur(layer, (0, 0), sigma) * rng.uniform(1.0, 2.5)
+    bright = np.exp(rng.uniform(np.log(0.25), np.log(3.0)))
+    return np.clip(np.maximum(layer, glow) * bright, 0, 1)
+
+
+def _pieces(q: np.ndarray, rng) -> list[np.ndarray]:
+    """Split a projected stroke where the LED dropped out or the trail was hidden (missing pieces, dashes)."""
+    if len(q) < 12:
+        return [q]
+    if rng.random() < 0.1:  # short-shutter dashes: the LED drawn only part of each frame
+        step = int(rng.integers(3, 7))
+        return [q[i:i + step - 1] for i in range(0, len(q), step)]
+    if rng.random() < 0.15:  # a missing piece
+        a = int(rng.integers(0, len(q) - 6))
+        b = a + int(rng.integers(2, max(3, len(q) // 6)))
+        return [q[:a + 1], q[b:]]
+    return [q]
+
+
+def _clutter(img: np.ndarray, rng, streaks: bool = True) -> None:
+    """Residual stars and hot pixels, noise haze, beacon dashes, headlight streaks, street lights."""
+    h, w = img.shape[:2]
+    n_stars = int(rng.integers(0, 40))
+    ys, xs = rng.integers(0, h, n_stars), rng.integers(0, w, n_stars)
+    img[ys, xs] = np.maximum(img[ys, xs], rng.uniform(0.1, 1.0, n_stars)).astype(np.float32)
+    if not streaks:
+        return
+    for _ in range(int(rng.integers(0, 3))):
+        kind = rng.integers(3)
+        a = rng.uniform(-0.2, 1.2, 2) * [w, h]
+        b = a + rng.normal(0, 1, 2) * [w, h * 0.3]
+        v = float(rng.uniform(0.3, 1))
+        if kind == 0:  # beacon: a dashed line of glowing dots
+            for q in np.linspace(0, 1, int(rng.integers(3, 14))):
+                c = a + (b - a) * q
+                cv2.circle(img, (int(c[0]), int(c[1])), int(rng.integers(1, 4)), v, -1, cv2.LINE_AA)
+        elif kind == 1:  # headlights: one or two long straight lines
+            th = int(rng.integers(1, 5))
+            for dy in ((0,) if rng.random() < 0.5 else (0, int(rng.integers(4, 12)))):
+                cv2.line(img, (int(a[0]), int(a[1] + dy)), (int(b[0]), int(b[1] + dy)), v, th, cv2.LINE_AA)
+        else:  # a flickering street light: a fixed blob
+            cv2.circle(img, (int(a[0]) % w, int(a[1]) % h), int(rng.integers(2, 7)), v, -1, cv2.LINE_AA)
+
+
+def render_composite(name: str | None, rng, cond=TRAIN) -> np.ndarray:
+    """A float32 (H, W) long exposure (0..1) of symbol `name` (None = clutter only) seen by a random camera.
+
+    Only a window around the symbol is rendered (its pixel scale is the real one)."""
+    cam, char_px = random_camera(rng, cond)
+    side = int(min(max(char_px * rng.uniform(1.6, 2.6), 64), 900))
+    zoom = min(1.0, MAX_SIDE / side)  # big symbols are drawn at a reduced scale: the crop shrinks them anyway
+    side = int(side * zoom)
+    img = np.full((side, side), rng.uniform(0.0, 0.08), np.float32)
+    if name is not None:
+        strokes = _hand_variation(symbol_strokes(name, rng, cond["fonts"]), rng)
+        pieces = []
+        wob = rng.uniform(0.0, 0.03)  # tracking error in metres
+        for s in strokes:
+            p3 = np.column_stack([s[:, 0], np.zeros(len(s)), s[:, 1] + 1.5])
+            p3 = _wobble(_densify(p3, 0.01), rng, wob, n_ctrl=max(2, len(s) // 4))
+            uv, front = cam.project(p3)
+            pieces.extend(_pieces(uv[front], rng))
+        allp = np.vstack([p for p in pieces if len(p)])
+        c = (allp.min(axis=0) + allp.max(axis=0)) / 2
+        off = rng.uniform(-0.08, 0.08, 2) * side
+        pieces = [(p - c) * zoom + side / 2 + off for p in pieces]
+        img = np.maximum(img, _draw_trail(img.shape, pieces, rng, char_px * zoom, zoom))
     _clutter(img, rng)
-    img += rng.normal(0, rng.uniform(0.005, 0.04), img.shape).astype(np.float32)
+    noise = _uniform(rng, cond["noise"])
+    haze = np.abs(rng.standard_normal(img.shape, dtype=np.float32)) * np.float32(noise)
+    if rng.random() < 0.5:
+        haze = cv2.GaussianBlur(haze, (0, 0), 0.8) * 2
+    img = img + haze
+    if rng.random() < 0.5:  # codec and focus blur
+        img = cv2.GaussianBlur(img, (0, 0), rng.uniform(0.4, 1.5))
     return np.clip(img, 0, 1)
 
 
-def sample(label: str, rng) -> np.ndarray:
+def sample(label: str, rng, cond=TRAIN) -> np.ndarray:
     """One CNN input (64x64) for `label`, through the real locate + crop."""
-    img = render_composite(None if label == NONE else label, rng)
+    img = render_composite(None if label == NONE else label, rng, cond)
     u8 = (img * 255).astype(np.uint8)
     bbox = L.locate(u8)
     if bbox is None:
-        if label != NONE:  # the trail was too faint to find: use its known centre
-            bbox = (48, 48, 96, 96)
+        if label != NONE:  # the trail was too faint to find: use the middle of the window
+            s = u8.shape[0]
+            bbox = (s // 4, s // 4, s // 2, s // 2)
         else:
-            return np.zeros((L.INPUT_SIZE, L.INPUT_SIZE), np.float32) + L.normalise(
-                cv2.resize(img, (L.INPUT_SIZE, L.INPUT_SIZE), interpolation=cv2.INTER_AREA))
+            s = u8.shape[0]
+            x, y = rng.integers(0, s // 2, 2)
+            bbox = (int(x), int(y), s // 2, s // 2)
     return L.crop(u8, bbox)
 
 
-def make_dataset(n_per_class: int, seed: int = 0, classes=CLASSES, progress: bool = False):
+def make_dataset(n_per_class: int, seed: int = 0, classes=CLASSES, progress: bool = False, cond=TRAIN):
     """(X, y): n_per_class samples of every class, reproducible from `seed`."""
     from tqdm import tqdm
 
     rng = np.random.default_rng(seed)
     X = np.empty((n_per_class * len(classes), L.INPUT_SIZE, L.INPUT_SIZE), np.float32)
     y = np.empty(len(X), np.int64)
-    it = range(len(X))
-    for i in tqdm(it, desc="render trails", disable=not progress, mininterval=1):
+    for i in tqdm(range(len(X)), desc="render trails", disable=not progress, mininterval=1):
         c = i % len(classes)
-        X[i] = sample(classes[c], rng)
+        X[i] = sample(classes[c], rng, cond)
         y[i] = c
     return X, y
