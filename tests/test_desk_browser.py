@@ -6,6 +6,7 @@ refused without it; the history survives a desk restart; the filters and the sta
 from __future__ import annotations
 
 import json
+import os
 import time
 
 import cv2
@@ -16,7 +17,9 @@ from desk_support import Broker, Publisher, chromium, have_browser, quit_chromiu
 from reader.desk import Desk
 from reader.heartbeat import heartbeat_topic
 
-pytestmark = pytest.mark.skipif(not have_browser(), reason="needs selenium, chromium and chromium-driver (.ci/run)")
+# in CI (.ci/run installs them) a missing browser is a failure, elsewhere a skip
+pytestmark = pytest.mark.skipif(not have_browser() and not os.environ.get("CI"),
+                                reason="needs selenium, chromium and chromium-driver (.ci/run installs them)")
 TOKEN = "desk-token-42"
 
 
