@@ -265,7 +265,7 @@ def _move(p: np.ndarray, v_max: float, a_max: float) -> tuple[np.ndarray, np.nda
         pts[0], pts[-1] = p[0], p[-1]
         tt = np.arange(len(pts)) / RATE_HZ
         speed, acc = kinematics(tt, pts)
-        if speed.max() <= v_max * 0.999 and acc.max() <= a_max * 0.995:
+        if speed.max() <= v_max * 0.99 and acc.max() <= a_max * 0.98:  # a margin for the polynomial fit
             return tt, pts
         v_lim, a_lim, share = v_lim * 0.97, a_lim * 0.93, share * 0.9
     return tt, pts

@@ -76,7 +76,7 @@ def _smoothed_kinematics(log: FlightLog) -> tuple[np.ndarray, np.ndarray]:
     from scipy.signal import savgol_filter
 
     dt = float(np.median(np.diff(log.t)))
-    win = min(len(log.t) - (1 - len(log.t) % 2), max(5, int(round(0.15 / dt)) | 1))
+    win = min(len(log.t) - (1 - len(log.t) % 2), max(5, int(round(0.25 / dt)) | 1))
     if win < 5:
         return kinematics(log.t, log.xyz)
     v = savgol_filter(log.xyz, win, 3, deriv=1, delta=dt, axis=0)
@@ -85,13 +85,16 @@ def _smoothed_kinematics(log: FlightLog) -> tuple[np.ndarray, np.ndarray]:
 
 
 def flight_metrics(plan: FlightPlan, log: FlightLog) -> dict:
-    """Tracking error while painting (flown vs planned at the same plan time) and the flown kinematics."""
+    """Tracking error while painting (flown vs planned at the same plan time, LED on) and the flown speed and
+    acceleration while the plan is flown (take-off and touch-down excluded: they are not the plan's)."""
     tp = log.t - log.plan_start_s
     inside = (tp >= plan.t[0]) & (tp <= plan.t[-1])
     ref = np.column_stack([np.interp(tp[inside], plan.t, plan.xyz[:, k]) for k in range(3)])
     on = np.interp(tp[inside], plan.t, plan.led_on.astype(float)) > 0.5
     err = np.linalg.norm(log.xyz[inside] - ref, axis=1)[on]
     speed, acc = _smoothed_kinematics(log)
+    if inside.any():
+        speed, acc = speed[inside], acc[inside]
     return {
         "duration_s": round(float(log.t[-1] - log.t[0]), 3),
         "rms_error_m": round(float(np.sqrt(np.mean(err**2))) if err.size else float("nan"), 4),
