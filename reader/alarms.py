@@ -125,6 +125,8 @@ class JsonlSink:
 
 
 class StdoutSink:
+    """One human line per alarm on stderr (or `stream`)."""
+
     def __init__(self, stream=None):
         self.stream = stream or sys.stderr
 
@@ -136,46 +138,104 @@ class StdoutSink:
 
 
 class MqttSink:
-    """Publish alarms with QoS 1; while the broker is unreachable they wait in paho's queue and go when it returns."""
+    """Publish alarms with QoS 1, after they are in the JSONL log.
+
+    With an `outbox` (the JSONL alarm log), the ids the broker acknowledged are kept in
+    `<outbox>.mqtt-acked`; on every (re)connection every logged alarm not yet acknowledged is published,
+    so alarms raised while the broker was down, or before a station restart, reach it when it returns.
+    """
 
     def __init__(self, host: str = "127.0.0.1", port: int = 1883, topic: str = "dronelight/alarms",
-                 client_id: str = "dronelight-station"):
+                 client_id: str = "dronelight-station", outbox=None):
         import paho.mqtt.client as mqtt
 
         self.topic = topic
-        self.client = mqtt.Client(mqtt.CallbackAPIVersion.VERSION2, client_id=client_id, clean_session=False)
-        self.client.max_queued_messages_set(0)
-        self.client.reconnect_delay_set(min_delay=1, max_delay=8)
+        self.outbox = Path(outbox) if outbox else None
+        self.acked_path = self.outbox.with_name(self.outbox.name + ".mqtt-acked") if self.outbox else None
+        self.acked = set(self.acked_path.read_text().split()) if self.acked_path and self.acked_path.exists() else set()
+        self.waiting: dict[str, Alarm] = {}  # raised, not yet acknowledged
+        if self.outbox:
+            for a in read_alarms(self.outbox):
+                if a.id not in self.acked:
+                    self.waiting[a.id] = a
+        self.inflight: dict[int, str] = {}  # MQTT message id -> alarm id
+        self._lock = threading.Lock()
         self._connected = threading.Event()
-        self.client.on_connect = lambda c, u, f, rc, p=None: self._connected.set()
-        self.client.on_disconnect = lambda c, u, f, rc, p=None: self._connected.clear()
+        self.client = mqtt.Client(mqtt.CallbackAPIVersion.VERSION2, client_id=client_id, clean_session=True)
+        self.client.max_queued_messages_set(0)
+        self.client.reconnect_delay_set(min_delay=1, max_delay=4)
+        self.client.on_connect = self._on_connect
+        self.client.on_disconnect = self._on_disconnect
+        self.client.on_publish = self._on_publish
         self.client.connect_async(host, port, keepalive=10)
         self.client.loop_start()
-        self.pending = []
+
+    def _on_connect(self, client, userdata, flags, reason_code, properties=None) -> None:
+        if getattr(reason_code, "is_failure", False):
+            return
+        self._connected.set()
+        with self._lock:
+            self.inflight.clear()  # a new session: whatever was in flight is sent again
+            for alarm in list(self.waiting.values()):
+                self._publish(alarm)
+
+    def _on_disconnect(self, client, userdata, flags, reason_code, properties=None) -> None:
+        self._connected.clear()
+
+    def _on_publish(self, client, userdata, mid, reason_code=None, properties=None) -> None:
+        with self._lock:
+            aid = self.inflight.pop(mid, None)
+            if aid is None or aid not in self.waiting:
+                return
+            del self.waiting[aid]
+            self.acked.add(aid)
+            if self.acked_path:
+                with open(self.acked_path, "a", encoding="utf-8") as f:
+                    f.write(aid + "\n")
+                    f.flush()
+                    os.fsync(f.fileno())
+
+    def _publish(self, alarm: Alarm) -> None:
+        info = self.client.publish(self.topic, json.dumps(alarm.to_json()), qos=1)
+        if info.rc == 0:
+            self.inflight[info.mid] = alarm.id
 
     def emit(self, alarm: Alarm) -> bool:
-        info = self.client.publish(self.topic, json.dumps(alarm.to_json()), qos=1)
-        self.pending.append(info)
+        """Publish `alarm` now if the broker is there, else keep it until it is."""
+        with self._lock:
+            if alarm.id in self.acked or alarm.id in self.waiting:
+                return False
+            self.waiting[alarm.id] = alarm
+            if self._connected.is_set():
+                self._publish(alarm)
         return True
 
+    @property
+    def pending(self) -> list[Alarm]:
+        """Alarms not yet acknowledged by the broker."""
+        with self._lock:
+            return list(self.waiting.values())
+
     def flush(self, timeout: float = 5.0) -> bool:
-        """Wait until every alarm published so far was acknowledged by the broker."""
+        """Wait until every alarm raised so far was acknowledged by the broker."""
         import time
 
         end = time.time() + timeout
         while time.time() < end:
-            if all(i.is_published() for i in self.pending):
+            if not self.pending:
                 return True
             time.sleep(0.05)
-        return False
+        return not self.pending
 
     def close(self, timeout: float = 5.0) -> None:
+        """Wait up to `timeout` for acknowledgements, then disconnect."""
         self.flush(timeout)
-        self.client.loop_stop()
         self.client.disconnect()
+        self.client.loop_stop()
 
 
 def parse_hostport(text: str, default_port: int = 1883) -> tuple[str, int]:
+    """`HOST:PORT` (or `HOST`) to (host, port)."""
     host, _, port = text.rpartition(":") if ":" in text else (text, "", str(default_port))
     try:
         return host or "127.0.0.1", int(port)

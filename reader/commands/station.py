@@ -74,7 +74,7 @@ def cmd_watch(args) -> int:
     mqtt = None
     if args.mqtt:
         host, port = parse_hostport(args.mqtt)
-        mqtt = MqttSink(host, port, args.topic, client_id=f"dronelight-{args.station}")
+        mqtt = MqttSink(host, port, args.topic, client_id=f"dronelight-{args.station}", outbox=args.alarms)
         sinks.append(mqtt)
     station = Station(_reader(args.model), station=args.station, source=str(args.source), sinks=sinks,
                       evidence_dir=args.evidence, log=info)
@@ -88,7 +88,8 @@ def cmd_watch(args) -> int:
     station.finish(last)
     if mqtt:
         if not mqtt.flush(10):
-            info("warning: some alarms were not yet acknowledged by the MQTT broker")
+            info(f"warning: {len(mqtt.pending)} alarm(s) not yet acknowledged by the MQTT broker; "
+                 "they stay in the alarm log and are sent on the next watch")
         mqtt.close(0)
     summary = dict(station.summary(), seconds=round(time.time() - t0, 2))
     emit_json(summary) if args.json else info(f"{summary['frames']} frames, {summary['alarms']} alarm(s)")
