@@ -1,9 +1,20 @@
-"""Long exposure from video frames: lighten (running maximum), mean, comet (decaying maximum) and
-lighten-bg (running maximum of the frame minus a background estimate, so fixed lights do not drown
-the trail). Sources: a video file, a device index or URL (cv2.VideoCapture), or any frame iterator.
+"""Long exposure from video frames, at constant cost per frame.
+
+Modes: `lighten` (running maximum, what a camera's long-exposure mode does), `mean` (average), `comet`
+(decaying maximum: the newest light brightest, old trails fade) and `lighten-bg` (running maximum of each
+frame minus a background estimate, so fixed city lights and sky glow do not drown the trail). With
+`window_s` only the last T seconds count: a ring of per-block maxima (or sums), one block per T/blocks
+seconds, so each frame costs the same whatever T is. With `fill_gaps` the segment between the LED's
+positions in consecutive frames is drawn when it moved far (a fast drone or a short shutter leaves dots).
+
+Sources: a video file, a device index or a URL (`cv2.VideoCapture`), or any iterator of frames.
+All full-frame work is OpenCV in place on uint8 images; nothing is converted to float per frame.
 """
 from __future__ import annotations
 
+import queue
+import threading
+from collections import deque
 from pathlib import Path
 
 import cv2
@@ -15,93 +26,267 @@ MODES = ("lighten", "mean", "comet", "lighten-bg")
 
 
 class Compositor:
-    """Accumulate frames into one long-exposure image at constant cost per frame."""
+    """Accumulate frames (`add`) into one long-exposure image (`result`).
 
-    def __init__(self, mode: str = "lighten", decay: float = 0.97, background_frames: int = 15):
+    decay: per-frame fade of `comet` (or `comet_s`, the time constant in seconds at `fps`);
+    bg_alpha / bg_every / bg_margin: the background estimate (an exponential average, each pixel updated
+    every `bg_every` frames, only where the frame is not much brighter than it, so the LED does not enter it,
+    raised by `bg_margin` so the noise floor stays black); threshold: how much brighter than the
+    background a pixel must be to count as a light (gap filling).
+    """
+
+    def __init__(self, mode: str = "lighten", *, window_s: float | None = None, fps: float = 30.0,
+                 blocks: int = 8, decay: float = 0.97, comet_s: float | None = None, bg_alpha: float = 0.05,
+                 bg_every: int = 8, bg_margin: int = 6, fill_gaps: bool = False, gap_px: float = 4.0,
+                 max_gap_px: float | None = None, gap_width: int = 3, threshold: int = 40,
+                 background_frames: int | None = None):
         if mode not in MODES:
             raise InputError(f"composite mode must be one of {', '.join(MODES)}, got {mode!r}")
-        self.mode, self.decay, self.bg_frames = mode, decay, background_frames
-        self.acc = None
+        if window_s is not None and not (window_s > 0 and fps > 0 and blocks >= 1):
+            raise InputError("a sliding window needs window_s > 0, fps > 0 and blocks >= 1")
+        if comet_s is not None:
+            decay = float(np.exp(-1.0 / (comet_s * fps)))
+        if not 0 < decay < 1:
+            raise InputError(f"comet decay must be in (0, 1), got {decay}")
+        self.mode, self.decay, self.fps = mode, decay, fps
+        self.bg_alpha, self.bg_every, self.bg_margin = bg_alpha, max(1, bg_every), bg_margin
+        self.fill_gaps, self.gap_px, self.max_gap_px = fill_gaps, gap_px, max_gap_px
+        self.gap_width, self.threshold = gap_width, threshold
+        self.block_frames = max(1, int(round(window_s * fps / blocks))) if window_s else None
+        self.ring: deque = deque(maxlen=blocks)
+        self.acc = None  # the running image (or the current block's, with a window)
+        self.count = 0  # frames in acc (mean)
         self.n = 0
-        self._bg_stack = []
-        self.background = None
+        self._bg = None  # float32 background estimate
+        self.background = None  # uint8 background (+ margin) that lighten-bg subtracts
+        self._diff = self._gray = None
+        self._last_led = None
+        self.gaps_filled = 0
 
+    # --- per frame ------------------------------------------------------------------------------
     def add(self, frame: np.ndarray) -> None:
+        """Add one HxWx3 uint8 frame."""
+        if frame is None or frame.ndim != 3 or frame.dtype != np.uint8:
+            raise InputError("a frame is an HxWx3 uint8 image")
         if self.acc is None:
-            self.acc = np.zeros(frame.shape, np.float32 if self.mode == "mean" else np.uint8)
+            self._start(frame)
         elif frame.shape != self.acc.shape:
             raise InputError(f"frame shape {frame.shape} differs from the first frame's {self.acc.shape}")
         self.n += 1
-        if self.mode == "lighten":
-            cv2.max(self.acc, frame, dst=self.acc)
-        elif self.mode == "mean":
+        src = frame
+        if self.mode == "lighten-bg" or self.fill_gaps:
+            src = self._subtract_background(frame)
+        if self.mode == "mean":
             cv2.accumulate(frame, self.acc)
         elif self.mode == "comet":
-            cv2.max(cv2.convertScaleAbs(self.acc, alpha=self.decay), frame, dst=self.acc)
+            cv2.addWeighted(self.acc, self.decay, self.acc, 0.0, -0.5, dst=self.acc)
+            cv2.max(self.acc, frame, dst=self.acc)
         else:
-            if self.background is None:
-                self._bg_stack.append(frame)
-                if len(self._bg_stack) >= self.bg_frames:
-                    self.background = np.median(np.stack(self._bg_stack), axis=0).astype(np.uint8)
-                    for f in self._bg_stack:
-                        cv2.max(self.acc, cv2.subtract(f, self.background), dst=self.acc)
-                    self._bg_stack = []
-                return
-            cv2.max(self.acc, cv2.subtract(frame, self.background), dst=self.acc)
+            cv2.max(self.acc, src if self.mode == "lighten-bg" else frame, dst=self.acc)
+        self.count += 1
+        if self.fill_gaps and self.mode != "mean":
+            self._fill_gap(src)
+        if self.block_frames and self.count >= self.block_frames and self.mode != "comet":
+            self._close_block()
 
+    def _start(self, frame: np.ndarray) -> None:
+        self.acc = np.zeros(frame.shape, np.float32 if self.mode == "mean" else np.uint8)
+        if self.mode == "lighten-bg" or self.fill_gaps:
+            self._bg = frame.astype(np.float32)
+            self.background = cv2.add(frame, (self.bg_margin,) * 3)
+            self._diff = np.empty_like(frame)
+            self._gray = np.empty(frame.shape[:2], np.uint8)
+
+    def _subtract_background(self, frame: np.ndarray) -> np.ndarray:
+        """frame - background (saturating); then fold one band of rows of the frame into the background.
+
+        The band moves down each frame, so every pixel is refreshed every `bg_every` frames at a small,
+        constant cost per frame. Pixels much brighter than the background (the LED) are left out.
+        """
+        cv2.subtract(frame, self.background, dst=self._diff)
+        h = frame.shape[0]
+        k = self.n % self.bg_every
+        y0, y1 = h * k // self.bg_every, h * (k + 1) // self.bg_every
+        gray = self._gray[y0:y1]
+        cv2.cvtColor(self._diff[y0:y1], cv2.COLOR_BGR2GRAY, dst=gray)
+        mask = cv2.threshold(gray, self.threshold // 2, 255, cv2.THRESH_BINARY_INV)[1]
+        bg = self._bg[y0:y1]
+        cv2.accumulateWeighted(frame[y0:y1], bg, self.bg_alpha, mask=mask)
+        cv2.convertScaleAbs(bg, dst=self.background[y0:y1], beta=self.bg_margin)
+        return self._diff
+
+    def _fill_gap(self, lit: np.ndarray) -> None:
+        """Draw the segment from the LED's last position when it jumped further than `gap_px`.
+
+        The LED is the brightest light near where it was last frame (or, with no track, in the frame).
+        """
+        h, w = lit.shape[:2]
+        reach = self.max_gap_px or 0.15 * w
+        X0, Y0, X1, Y1 = 0, 0, w, h
+        if self._last_led is not None:
+            px, py = self._last_led
+            X0, Y0 = max(int(px - reach), 0), max(int(py - reach), 0)
+            X1, Y1 = min(int(px + reach) + 1, w), min(int(py + reach) + 1, h)
+        gray = self._gray[Y0:Y1, X0:X1]
+        cv2.cvtColor(lit[Y0:Y1, X0:X1], cv2.COLOR_BGR2GRAY, dst=gray)
+        _, peak, _, loc = cv2.minMaxLoc(gray)
+        if peak < self.threshold:
+            self._last_led = None
+            return
+        lx, ly = loc[0] + X0, loc[1] + Y0
+        x0, y0, x1, y1 = max(lx - 8, 0), max(ly - 8, 0), min(lx + 9, w), min(ly + 9, h)
+        win = self._gray[y0:y1, x0:x1]
+        m = cv2.moments(cv2.threshold(win, peak // 2, 255, cv2.THRESH_TOZERO)[1])
+        cx, cy = (x0 + m["m10"] / m["m00"], y0 + m["m01"] / m["m00"]) if m["m00"] else (lx, ly)
+        colour = cv2.mean(lit[y0:y1, x0:x1], mask=(win >= peak // 2).astype(np.uint8))[:3]
+        scale = 255.0 / max(max(colour), 1.0)
+        colour = tuple(min(255.0, c * scale) for c in colour)
+        if self._last_led is not None:
+            px, py = self._last_led
+            if self.gap_px < np.hypot(cx - px, cy - py) <= reach and self._has_hole(px, py, cx, cy):
+                cv2.line(self.acc, (int(round(px * 16)), int(round(py * 16))), (int(round(cx * 16)),
+                         int(round(cy * 16))), colour, self.gap_width, cv2.LINE_AA, shift=4)
+                self.gaps_filled += 1
+        self._last_led = (cx, cy)
+
+    def _has_hole(self, px: float, py: float, cx: float, cy: float) -> bool:
+        """Whether the composite is dark somewhere on the segment between two LED positions."""
+        for a in np.linspace(0.0, 1.0, 9)[1:-1]:
+            x, y = int(round(px + (cx - px) * a)), int(round(py + (cy - py) * a))
+            floor = 0 if self.mode == "lighten-bg" else int(self.background[y, x].max())
+            if int(self.acc[y, x].max()) - floor < self.threshold:
+                return True
+        return False
+
+    def _close_block(self) -> None:
+        old = self.ring[0] if len(self.ring) == self.ring.maxlen else None
+        self.ring.append(self.acc)
+        self.acc = old if old is not None else np.empty_like(self.acc)
+        self.acc[:] = 0
+        self.count = 0
+
+    # --- the picture ----------------------------------------------------------------------------
     def result(self) -> np.ndarray:
+        """The long exposure so far (of the last `window_s` seconds with a window), HxWx3 uint8."""
         if self.n == 0:
             raise InputError("no frames to composite")
         if self.mode == "mean":
-            return np.clip(self.acc / self.n, 0, 255).astype(np.uint8)
-        if self.mode == "lighten-bg" and self.background is None:
-            bg = np.median(np.stack(self._bg_stack), axis=0).astype(np.uint8)
-            out = np.zeros_like(bg)
-            for f in self._bg_stack:
-                cv2.max(out, cv2.subtract(f, bg), dst=out)
-            return out
-        return self.acc.copy()
+            total, count = self.acc.copy(), self.count
+            for b in self.ring:
+                cv2.add(total, b, dst=total)
+            count += len(self.ring) * (self.block_frames or 0)
+            return cv2.convertScaleAbs(total, alpha=1.0 / max(count, 1))
+        out = self.acc.copy()
+        for b in self.ring:
+            cv2.max(out, b, dst=out)
+        return out
 
 
 def open_video(source) -> cv2.VideoCapture:
     """Open a video file, a device index (int or digit string) or a URL, or raise `InputError`."""
-    if isinstance(source, int) or (isinstance(source, str) and source.isdigit()):
+    if isinstance(source, cv2.VideoCapture):
+        cap = source
+    elif isinstance(source, int) or (isinstance(source, str) and source.isdigit()):
         cap = cv2.VideoCapture(int(source))
     else:
-        if "://" not in str(source) and not Path(source).exists():
-            raise InputError(f"{source}: no such video")
+        if "://" not in str(source):
+            p = Path(source)
+            if not p.is_file():
+                raise InputError(f"{source}: no such video file")
+            if p.stat().st_size == 0:
+                raise InputError(f"{source}: the video file is empty")
         cap = cv2.VideoCapture(str(source))
     if not cap.isOpened():
-        raise InputError(f"{source}: cannot open as a video")
+        raise InputError(f"{source}: cannot open as a video (not a video, corrupt or truncated, or no such device)")
     return cap
 
 
-def video_frames(source, start_s: float = 0.0, end_s: float | None = None):
-    """Yield (time_s, frame) from a video source; raise `InputError` if not one frame can be read."""
+def _is_frame_source(source) -> bool:
+    return not isinstance(source, (str, bytes, int, Path, cv2.VideoCapture)) and hasattr(source, "__iter__")
+
+
+def video_frames(source, start_s: float = 0.0, end_s: float | None = None, *, fps: float | None = None,
+                 prefetch: int = 4):
+    """Yield (time_s, frame) from a video file, device index, URL or an iterator of frames / (t, frame).
+
+    A video that breaks part way (truncated, corrupt) yields the frames that could be decoded, then stops;
+    `InputError` is raised only if not one frame could be read. Times are frame index / fps. A thread
+    decodes up to `prefetch` frames ahead, so decoding and compositing overlap.
+    """
+    if _is_frame_source(source):
+        yield from _iter_frames(source, start_s, end_s, fps or 30.0)
+        return
     cap = open_video(source)
-    fps = cap.get(cv2.CAP_PROP_FPS) or 30.0
-    i = 0
+    name = "video" if isinstance(source, cv2.VideoCapture) else source
+    rate = fps or cap.get(cv2.CAP_PROP_FPS)
+    rate = rate if rate and np.isfinite(rate) and 0 < rate < 1000 else 30.0
+    q: queue.Queue = queue.Queue(maxsize=max(1, prefetch))
+    stop = threading.Event()
+    reader = threading.Thread(target=_decode, args=(cap, q, stop, rate, start_s, end_s), daemon=True)
+    reader.start()
+    n = 0
     try:
         while True:
-            ok, frame = cap.read()
-            if not ok:
+            item = q.get()
+            if item is None:
                 break
-            t = i / fps
-            i += 1
-            if t < start_s:
-                continue
-            if end_s is not None and t > end_s:
-                break
-            yield t, frame
+            n += 1
+            yield item
     finally:
+        stop.set()
+        while reader.is_alive():  # unblock the decoder if it waits on a full queue
+            try:
+                q.get(timeout=0.05)
+            except queue.Empty:
+                pass
         cap.release()
-    if i == 0:
-        raise InputError(f"{source}: no frame could be decoded (corrupt or empty video)")
+    if n == 0:
+        raise InputError(f"{name}: no frame could be decoded between {start_s} s and {end_s} s "
+                         "(corrupt, truncated or empty video)")
 
 
-def composite(frames, mode: str = "lighten") -> np.ndarray:
-    """Composite an iterable of frames (or (t, frame) pairs) into one image."""
-    c = Compositor(mode)
+def _decode(cap: cv2.VideoCapture, q: queue.Queue, stop: threading.Event, rate: float, start_s: float,
+            end_s: float | None) -> None:
+    """Decode frames into `q` ahead of the consumer (OpenCV releases the GIL while decoding); None ends."""
+    i = 0
+    try:
+        while not stop.is_set():
+            t = i / rate
+            if end_s is not None and t > end_s + 1e-9:
+                break
+            try:
+                if t < start_s:
+                    ok, frame = cap.grab(), None
+                else:
+                    ok, frame = cap.read()
+            except cv2.error:
+                break
+            if not ok or (frame is not None and (frame.ndim != 3 or frame.size == 0)):
+                break
+            i += 1
+            if frame is not None:
+                while not stop.is_set():
+                    try:
+                        q.put((t, frame), timeout=0.1)
+                        break
+                    except queue.Full:
+                        pass
+    finally:
+        q.put(None) if not stop.is_set() else None
+
+
+def _iter_frames(frames, start_s: float, end_s: float | None, fps: float):
+    for i, item in enumerate(frames):
+        t, frame = item if isinstance(item, tuple) else (i / fps, item)
+        if end_s is not None and t > end_s + 1e-9:
+            break
+        if t >= start_s:
+            yield t, frame
+
+
+def composite(frames, mode: str = "lighten", **options) -> np.ndarray:
+    """Composite an iterable of frames (or (t, frame) pairs) into one image; options go to `Compositor`."""
+    c = Compositor(mode, **options)
     for f in frames:
         c.add(f[1] if isinstance(f, tuple) else f)
     return c.result()
