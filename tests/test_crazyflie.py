@@ -132,3 +132,30 @@ def test_nobody_listening_is_a_one_line_error(udp_port, tmp_path, plan_s, capsys
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1 and "--uri" in err[0]
     assert not (tmp_path / "f.json").exists()
+
+
+def test_sitl_command_serves_cflib(udp_port, tmp_path):
+    import subprocess
+    import sys
+    import time
+
+    proc = subprocess.Popen([sys.executable, "-m", "reader.cli", "sitl", "crazyflie", "--port", str(udp_port),
+                             "--duration", "3", "--json"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 3
+        while True:
+            try:
+                with CrazyflieDrone(f"udp://127.0.0.1:{udp_port}", cache_dir=tmp_path, connect_timeout_s=1) as drone:
+                    pf = drone.check()
+                break
+            except DroneError:
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.2)
+        out, err = proc.communicate(timeout=10)
+    finally:
+        proc.kill()
+    assert proc.returncode == 0 and pf.battery_v > 3.5
+    summary = json.loads(out.strip().splitlines()[-1])
+    assert summary["vehicle"] == "crazyflie" and summary["port"] == udp_port
+    assert f"udp://127.0.0.1:{udp_port}" in err
