@@ -84,6 +84,10 @@ class Heartbeat:
         self._stop.set()
         if self._thread.is_alive():
             self._thread.join(timeout)
+        if not self.beats:  # a short watch: give the broker a moment, so the desk hears at least the goodbye
+            end = time.time() + timeout / 2
+            while not self.client.is_connected() and time.time() < end:
+                time.sleep(0.05)
         if self.client.is_connected():
             info = self.client.publish(self.topic, heartbeat_payload(self.station, "stopped", self.interval),
                                        qos=1, retain=True)

@@ -219,3 +219,21 @@ def test_cli_bad_address_is_one_line_and_exit_2(tmp_path, argv, word):
                        capture_output=True, text=True, timeout=30)
     assert r.returncode == 2 and word in r.stderr and len(r.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "x.sqlite").exists()
+
+
+def test_dronelight_watch_beats_and_the_desk_sees_the_station(desk, broker, tmp_path):
+    video = tmp_path / "dark.mp4"
+    out = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"mp4v"), 10, (160, 120))
+    for _ in range(20):
+        out.write(np.zeros((120, 160, 3), np.uint8))
+    out.release()
+    r = subprocess.run([sys.executable, "-m", "reader.cli", "watch", "--source", str(video),
+                        "--alarms", str(tmp_path / "alarms.jsonl"), "--mqtt", f"{broker.host}:{broker.port}",
+                        "--station", "dark-valley", "--json"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+
+    def status():
+        return {s["station"]: s for s in desk.store.stations()}.get("dark-valley")
+
+    assert wait_for(lambda: status() and status()["state"] == "stopped", 5), status()
+    assert time.time() - status()["last_seen"] < 120

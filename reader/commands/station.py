@@ -76,6 +76,9 @@ def cmd_watch(args) -> int:
         host, port = parse_hostport(args.mqtt)
         mqtt = MqttSink(host, port, args.topic, client_id=f"dronelight-{args.station}", outbox=args.alarms)
         sinks.append(mqtt)
+        from ..heartbeat import Heartbeat
+
+        heartbeat = Heartbeat(host, port, args.station).start()  # the rescue desk sees this station watching
     station = Station(_reader(args.model), station=args.station, source=str(args.source), sinks=sinks,
                       evidence_dir=args.evidence, log=info)
     last = 0.0
@@ -91,6 +94,7 @@ def cmd_watch(args) -> int:
             info(f"warning: {len(mqtt.pending)} alarm(s) not yet acknowledged by the MQTT broker; "
                  "they stay in the alarm log and are sent on the next watch")
         mqtt.close(0)
+        heartbeat.stop()
     summary = dict(station.summary(), seconds=round(time.time() - t0, 2))
     emit_json(summary) if args.json else info(f"{summary['frames']} frames, {summary['alarms']} alarm(s)")
     return 0
