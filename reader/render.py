@@ -115,7 +115,7 @@ def _background_bank(cam: Camera, sky: np.ndarray, sensor: Sensor, rng, n: int, 
     for _ in range(n):
         f = sensor.expose(sky, rng)
         f[sensor.hot] += sensor.hot_level[:, None]
-        bank.append(_codec(np.clip(f, 0, 255).astype(np.uint8), quality))
+        bank.append(_codec(np.clip(f + np.float32(0.5), 0, 255).astype(np.uint8), quality))
     return bank
 
 
@@ -160,7 +160,7 @@ def _splat(frame: np.ndarray, paths: list[np.ndarray], bgr: np.ndarray, energy: 
         light += np.minimum(excess, 3 * SATURATION)[..., None] * np.float32(0.25)  # clipped cores go white
     sd = np.sqrt(np.float32(sensor.shot * sensor.gain) * light)
     light += sd * rng.standard_normal(light.shape, dtype=np.float32)
-    out = np.clip(frame[Y0:Y1, X0:X1].astype(np.float32) + light, 0, 255).astype(np.uint8)
+    out = np.clip(frame[Y0:Y1, X0:X1].astype(np.float32) + light + np.float32(0.5), 0, 255).astype(np.uint8)
     frame[Y0:Y1, X0:X1] = _codec(out, quality)
 
 
@@ -266,12 +266,12 @@ def render_frames(log: FlightLog, cam: Camera | None = None, *, scene: str = "ni
         k = k + (k >= last) if bank > 1 else 0  # never the same background twice in a row
         last = k
         frame = frames_bank[k].copy()
-        a, b = np.searchsorted(log.t, [t - shutter, t])
-        if b > 0 and a < len(log.t) and lit_all[max(a - 1, 0):b + 1].any():
+        a, b = np.searchsorted(log.t, t - shutter), np.searchsorted(log.t, t, side="right")
+        if a < len(log.t) and b > 0 and lit_all[max(a - 1, 0):b + 1].any():
             sub = int(np.clip(np.ceil(px_speed[max(a - 1, 0):b + 1].max() * shutter), 2, 96))
             ts = np.linspace(t - shutter, t, sub)
             idx = np.clip(np.searchsorted(log.t, ts), 0, len(log.t) - 1)
-            on = log.led_on[idx] & valid[idx]
+            on = log.led_on[idx] & valid[idx] & (ts >= log.t[0]) & (ts <= log.t[-1])
             if on.any():
                 uv = np.column_stack([np.interp(ts, log.t, uv_all[:, 0]), np.interp(ts, log.t, uv_all[:, 1])])
                 rgb = log.rgb[idx][on].mean(axis=0)
