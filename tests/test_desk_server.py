@@ -74,12 +74,9 @@ def test_an_alarm_is_on_disk_before_the_page_hears_of_it(desk, station, tmp_path
 
     stream = EventStream(desk.url, on_event=check)
     assert wait_for(lambda: stream.of("hello"), 5)
-    t0 = time.time()
     a = station.alarm(rule="X", message="X 3")
-    assert wait_for(lambda: stream.of("alarm"), 5), "no alarm event within 5 s"
-    latency = time.time() - t0
+    assert wait_for(lambda: stream.of("alarm"), 5), "no alarm event within 5 s"  # latency: tools/bench_desk.py
     stream.close()
-    assert latency < 1.0, f"the alarm took {latency:.2f} s to reach the page"
     (event,) = stream.of("alarm")
     assert event["id"] == a["id"] and event["meaning"] == "X: require medical assistance"
     assert seen_on_disk == {a["id"]: 1}

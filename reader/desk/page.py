@@ -232,6 +232,10 @@ async function loadAll() {
   const [info, alarms, stations] = await Promise.all([getJSON('/api/info'), getJSON('/api/alarms?' + q),
                                                        getJSON('/api/stations')]);
   desk.acknowledge = info.acknowledge;
+  const tok = $('token');
+  tok.disabled = !info.acknowledge;
+  tok.placeholder = info.acknowledge ? '' : 'read-only desk';
+  tok.title = info.acknowledge ? 'the token the desk was started with' : 'the desk was started without a token';
   info.rules.forEach((r) => desk.knownRules.add(r));
   desk.alarms = new Map(alarms.alarms.map((a) => [a.id, a]));
   alarms.alarms.forEach(remember);
