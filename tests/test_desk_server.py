@@ -234,3 +234,18 @@ def test_dronelight_watch_beats_and_the_desk_sees_the_station(desk, broker, tmp_
 
     assert wait_for(lambda: status() and status()["state"] == "stopped", 5), status()
     assert time.time() - status()["last_seen"] < 120
+
+
+def test_a_desk_started_later_learns_each_station_from_its_retained_beat(broker, station, tmp_path):
+    sent = time.time() - 100
+    station.raw(heartbeat_topic("old-hut"), json.dumps({"station": "old-hut", "state": "alive", "sent": sent,
+                                                         "interval": 1.0}), retain=True)
+    with Desk(tmp_path / "late.sqlite", (broker.host, broker.port), http=("127.0.0.1", 0)) as d:
+        assert d.wait_connected(5)
+
+        def status():
+            return {s["station"]: s for s in d.store.stations()}.get("old-hut")
+
+        assert wait_for(status, 5)
+        assert status()["state"] == "silent" and abs(status()["last_seen"] - sent) < 0.01
+    station.raw(heartbeat_topic("old-hut"), "", retain=True)
