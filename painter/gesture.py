@@ -1,7 +1,12 @@
-"""Gesture recognition: the paper's 30 accelerometer features and the classifiers built on them.
+"""Gesture recognition: the paper's 30 accelerometer features, its protocol, and the models built on them.
 
 Features (the paper): Butterworth low-pass, order 3, normalised cut-off 0.2, applied with `filtfilt`; each
 axis cut into 10 equal windows of floor(N/10) samples and averaged -> 30 numbers.
+
+Models: `rf` (the paper's: a standardised random forest over the 30 features) and `strong` (a 1-D CNN over
+the resampled gesture, `painter.gestnet`). Both learn an explicit "not a gesture" class from simulated
+shakes, random motions, half letters and still hands, and reject a gesture whose best symbol probability is
+below a threshold calibrated on held-out gestures (a set false-rejection rate).
 """
 from __future__ import annotations
 
@@ -13,11 +18,15 @@ import numpy as np
 from scipy.signal import butter, filtfilt
 
 from .errors import InputError
-from .fileio import atomic_write_text, read_json
+from .fileio import atomic_write_bytes, atomic_write_text, read_json
 from .glove import ImuRecording
 
 N_WINDOWS = 10
 REJECT = "-"
+MODEL_KINDS = ("rf", "strong")
+_MODELS = Path(__file__).resolve().parent.parent / "models"
+DEFAULT_MODEL = _MODELS / "gesture.safetensors"
+_LEGACY_MODEL = _MODELS / "gesture.skops"
 
 
 def paper_features(rec: ImuRecording | np.ndarray) -> np.ndarray:
@@ -33,90 +42,265 @@ def paper_features(rec: ImuRecording | np.ndarray) -> np.ndarray:
 
 
 def feature_matrix(recs) -> np.ndarray:
+    """Paper features of many recordings, one row each."""
     return np.vstack([paper_features(r) for r in recs])
 
 
-class GestureModel:
-    """A fitted classifier over paper features with a rejection threshold on its top probability."""
+# ----------------------------------------------------------------------------- the paper's protocol
 
-    def __init__(self, pipeline, classes, threshold: float = 0.0, card: dict | None = None):
-        self.pipeline = pipeline
-        self.classes = list(classes)
+def paper_protocol(recs, seed: int = 0, test_size: float = 0.4, n_jobs: int = 1) -> dict:
+    """The paper's experiment: stratified 60/40 split, StandardScaler + random forest grid-searched over
+    50/100/200/300 trees and depth 2/3/4/6 with 5-fold stratified CV; test accuracy, weighted P/R.
+
+    A class with fewer than 2 recordings cannot be split by stratification (one recording cannot be in both
+    train and test), so it is left out and named under `excluded`; CV uses min(5, smallest train class) folds.
+    """
+    from sklearn.ensemble import RandomForestClassifier
+    from sklearn.metrics import accuracy_score, confusion_matrix, precision_score, recall_score
+    from sklearn.model_selection import GridSearchCV, StratifiedKFold, train_test_split
+    from sklearn.pipeline import Pipeline
+    from sklearn.preprocessing import StandardScaler
+
+    labels = np.array([r.label for r in recs])
+    names, counts = np.unique(labels, return_counts=True)
+    excluded = {str(n): int(c) for n, c in zip(names, counts) if c < 2}
+    keep = ~np.isin(labels, list(excluded))
+    if len(set(labels[keep])) < 2:
+        raise InputError("the paper protocol needs at least two symbols with >= 2 recordings each")
+    X, y = feature_matrix([r for r, k in zip(recs, keep) if k]), labels[keep]
+    Xtr, Xte, ytr, yte = train_test_split(X, y, test_size=test_size, stratify=y, random_state=seed)
+    folds = int(min(5, np.unique(ytr, return_counts=True)[1].min()))
+    if folds < 2:
+        raise InputError("too few recordings per symbol for cross-validation")
+    pipe = Pipeline([("scale", StandardScaler()), ("rf", RandomForestClassifier(random_state=seed))])
+    grid = GridSearchCV(pipe, {"rf__n_estimators": [50, 100, 200, 300], "rf__max_depth": [2, 3, 4, 6]},
+                        cv=StratifiedKFold(folds, shuffle=True, random_state=seed), n_jobs=n_jobs)
+    grid.fit(Xtr, ytr)
+    pred = grid.predict(Xte)
+    classes = sorted(set(y))
+    return {
+        "accuracy": float(accuracy_score(yte, pred)),
+        "precision": float(precision_score(yte, pred, average="weighted", zero_division=0)),
+        "recall": float(recall_score(yte, pred, average="weighted", zero_division=0)),
+        "best_params": {"n_estimators": grid.best_params_["rf__n_estimators"],
+                        "max_depth": grid.best_params_["rf__max_depth"]},
+        "n_train": int(len(ytr)), "n_test": int(len(yte)), "classes": classes,
+        "confusion": confusion_matrix(yte, pred, labels=classes).tolist(),
+        "cv_folds": folds, "excluded": excluded, "seed": seed,
+    }
+
+
+# ----------------------------------------------------------------------------- models
+
+class GestureModel:
+    """A fitted gesture classifier with an explicit "not a gesture" class and a rejection threshold.
+
+    `kind` 'rf': `estimator` is a scikit-learn pipeline over the paper features (saved with skops).
+    `kind` 'strong': `estimator` is a `painter.gestnet.GestureNet` (saved as safetensors + JSON card).
+    """
+
+    def __init__(self, estimator, classes, threshold: float = 0.0, card: dict | None = None, kind: str = "rf"):
+        self.estimator = estimator
+        self.classes = [str(c) for c in classes]
         self.threshold = float(threshold)
         self.card = card or {}
+        self.kind = kind
+
+    @property
+    def pipeline(self):  # the name the first version used
+        return self.estimator
+
+    @property
+    def symbols(self) -> list[str]:
+        """The symbols this model knows (its classes without the "not a gesture" class)."""
+        return [c for c in self.classes if c != REJECT]
 
     def predict_proba(self, recs) -> np.ndarray:
-        return self.pipeline.predict_proba(feature_matrix(recs))
+        """Probabilities (n, len(classes)), columns in the order of `classes`."""
+        recs = list(recs)
+        if not recs:
+            return np.zeros((0, len(self.classes)))
+        if self.kind == "strong":
+            from . import gestnet
+            return gestnet.predict_proba(self.estimator, recs)
+        return self.estimator.predict_proba(feature_matrix(recs))
 
     def predict(self, recs) -> list[tuple[str, float]]:
-        """(label or '-', confidence) for each recording."""
+        """(label or '-', confidence) for each recording; '-' when it is not a gesture or too unsure."""
         proba = self.predict_proba(recs)
+        sym = np.array([c != REJECT for c in self.classes])
         out = []
         for p in proba:
             k = int(np.argmax(p))
-            label = str(self.pipeline.classes_[k])
-            out.append((label if p[k] >= self.threshold else REJECT, float(p[k])))
+            best = int(np.flatnonzero(sym)[np.argmax(p[sym])])
+            if self.classes[k] == REJECT or p[best] < self.threshold:
+                out.append((REJECT, float(p[k])))
+            else:
+                out.append((self.classes[best], float(p[best])))
         return out
 
     def save(self, path) -> Path:
-        """Save as skops (no pickle) plus a JSON card beside it."""
-        import skops.io as sio
-
+        """Save without pickle (skops for rf, safetensors for strong) plus a JSON card beside it."""
         path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(".tmp.skops")
-        sio.dump(self.pipeline, tmp, compression=zipfile.ZIP_DEFLATED, compresslevel=9)
-        tmp.replace(path)
-        card = dict(self.card, classes=self.classes, threshold=self.threshold, kind="skops")
+        card = dict(self.card, classes=self.classes, threshold=self.threshold, kind=self.kind, file=path.name)
+        if self.kind == "strong":
+            from safetensors.torch import save as st_save
+            state = {k: v.contiguous() for k, v in self.estimator.state_dict().items()}
+            atomic_write_bytes(path, st_save(state, metadata={"card": json.dumps(card)}))
+        else:
+            import skops.io as sio
+            atomic_write_bytes(path, sio.dumps(self.estimator, compression=zipfile.ZIP_DEFLATED, compresslevel=9))
         atomic_write_text(path.with_suffix(".json"), json.dumps(card, indent=1) + "\n")
         return path
 
     @classmethod
     def load(cls, path) -> "GestureModel":
-        """Load a skops model, trusting only the scikit-learn types a gesture model is built of."""
-        import skops.io as sio
-
+        """Load a model file (skops or safetensors, told apart by content); pickle files are refused."""
         path = Path(path)
-        if not path.exists():
+        if path.suffix == ".json" and path.is_file():  # the card: load the model it was written beside
+            name = read_json(path, "model card").get("file")
+            if not isinstance(name, str) or not (path.parent / name).is_file():
+                raise InputError(f"{path}: model card names no model file beside it")
+            path = path.parent / name
+        if not path.is_file():
             raise InputError(f"{path}: no such gesture model")
-        try:
-            untrusted = sio.get_untrusted_types(file=path)
-            allowed = [t for t in untrusted if t.startswith(("sklearn.", "numpy.", "scipy."))]
-            if set(untrusted) - set(allowed):
-                raise InputError(f"{path}: model holds types that are not trusted: {sorted(set(untrusted) - set(allowed))}")
-            pipeline = sio.load(path, trusted=allowed)
-        except InputError:
-            raise
-        except Exception as e:  # skops raises many kinds on a file that is not a skops archive
-            raise InputError(f"{path}: not a skops gesture model ({e.__class__.__name__}); pickle files are refused") from None
-        card_path = path.with_suffix(".json")
-        card = read_json(card_path, "model card") if card_path.exists() else {}
-        return cls(pipeline, card.get("classes", list(pipeline.classes_)), card.get("threshold", 0.0), card)
+        with open(path, "rb") as f:
+            head = f.read(4)
+        return _load_skops(path) if head[:2] == b"PK" else _load_strong(path)
 
 
-def train_rf(recs, seed: int = 0, n_estimators: int = 150, max_depth: int | None = 16,
-             reject_quantile: float = 0.02, card: dict | None = None) -> GestureModel:
-    """A standardised random forest on the paper features; the rejection threshold is set so that
-    `reject_quantile` of held-out training gestures would be rejected (calibrated on out-of-bag votes)."""
+def _load_skops(path: Path) -> GestureModel:
+    import skops.io as sio
+
+    try:
+        untrusted = sio.get_untrusted_types(file=path)
+        allowed = [t for t in untrusted if t.startswith(("sklearn.", "numpy.", "scipy."))]
+        if set(untrusted) - set(allowed):
+            raise InputError(f"{path}: model holds types that are not trusted: {sorted(set(untrusted) - set(allowed))}")
+        pipeline = sio.load(path, trusted=allowed)
+    except InputError:
+        raise
+    except Exception as e:  # skops raises many kinds on a file that is not a skops archive
+        raise InputError(f"{path}: not a skops gesture model ({e.__class__.__name__}); pickle files are refused") from None
+    card_path = path.with_suffix(".json")
+    card = read_json(card_path, "model card") if card_path.exists() else {}
+    return GestureModel(pipeline, card.get("classes", list(pipeline.classes_)), card.get("threshold", 0.0), card, "rf")
+
+
+def _load_strong(path: Path) -> GestureModel:
+    from safetensors import SafetensorError, safe_open
+
+    from . import gestnet
+
+    try:
+        with safe_open(str(path), framework="pt") as f:
+            card = json.loads((f.metadata() or {}).get("card", "{}"))
+            state = {k: f.get_tensor(k) for k in f.keys()}
+    except (SafetensorError, OSError, ValueError) as e:
+        raise InputError(f"{path}: not a gesture model (skops or safetensors): {e.__class__.__name__}") from None
+    try:
+        classes = card["classes"]
+        net = gestnet.GestureNet(len(classes), int(card.get("width", 64)))
+        net.load_state_dict(state)
+    except (KeyError, RuntimeError, TypeError) as e:
+        raise InputError(f"{path}: safetensors file is not a strong gesture model ({e.__class__.__name__})") from None
+    net.eval()
+    return GestureModel(net, classes, card.get("threshold", 0.0), card, "strong")
+
+
+def _calibrate(proba: np.ndarray, classes: list[str], y_true: np.ndarray, frr: float) -> float:
+    """The rejection threshold: the `frr` quantile of the best symbol probability on held-out true gestures."""
+    sym = np.array([c != REJECT for c in classes])
+    pos = np.array([t != REJECT for t in y_true])
+    if not pos.any():
+        return 0.0
+    best = proba[pos][:, sym].max(axis=1)
+    return float(np.quantile(best, frr))
+
+
+def _with_negatives(recs, negatives):
+    X = list(recs) + list(negatives)
+    y = np.array([r.label for r in recs] + [REJECT] * len(negatives))
+    return X, y
+
+
+def train_rf(recs, seed: int = 0, n_estimators: int = 200, max_depth: int | None = 16, negatives=(),
+             frr: float = 0.02, card: dict | None = None, reject_quantile: float | None = None) -> GestureModel:
+    """A standardised random forest on the paper features, with `negatives` as the "not a gesture" class;
+    the threshold is the `frr` quantile of out-of-bag best-symbol probabilities of true gestures."""
     from sklearn.ensemble import RandomForestClassifier
     from sklearn.pipeline import make_pipeline
     from sklearn.preprocessing import StandardScaler
 
-    X = feature_matrix(recs)
-    y = np.array([r.label for r in recs])
+    frr = reject_quantile if reject_quantile is not None else frr
+    X, y = _with_negatives(recs, negatives)
     rf = RandomForestClassifier(n_estimators=n_estimators, max_depth=max_depth, random_state=seed, min_samples_leaf=2,
                                 oob_score=True, n_jobs=1)
     pipe = make_pipeline(StandardScaler(), rf)
-    pipe.fit(X, y)
+    pipe.fit(feature_matrix(X), y)
+    classes = [str(c) for c in pipe.classes_]
     oob = rf.oob_decision_function_
-    oob = oob[np.isfinite(oob).all(axis=1)]
-    threshold = float(np.quantile(oob.max(axis=1), reject_quantile)) if len(oob) else 0.0
-    card = dict(card or {}, model="rf", n_train=int(len(y)), oob_accuracy=round(float(rf.oob_score_), 4))
-    return GestureModel(pipe, pipe.classes_, threshold, card)
+    ok = np.isfinite(oob).all(axis=1)
+    threshold = _calibrate(oob[ok], classes, y[ok], frr) if ok.any() else 0.0
+    card = dict(card or {}, model="rf", n_train=int(len(y)), n_negatives=len(negatives),
+                oob_accuracy=round(float(rf.oob_score_), 4), calibration=f"oob, false rejection {frr}")
+    return GestureModel(pipe, classes, threshold, card, "rf")
 
 
-DEFAULT_MODEL = Path(__file__).resolve().parent.parent / "models" / "gesture.skops"
+def train_strong(recs, seed: int = 0, negatives=(), epochs: int = 20, width: int = 64, frr: float = 0.02,
+                 real_weight: float = 1.0, card: dict | None = None, progress=None) -> GestureModel:
+    """The user-independent CNN (`painter.gestnet`): trained on 90 % of the gestures (recordings that are not
+    synthetic weigh `real_weight` times more), its threshold calibrated on the other 10 %."""
+    from . import gestnet
+
+    X, y = _with_negatives(recs, negatives)
+    classes = sorted(set(y) - {REJECT}) + ([REJECT] if REJECT in set(y) else [])
+    yi = np.array([classes.index(c) for c in y])
+    rng = np.random.default_rng(seed)
+    val = rng.random(len(y)) < 0.1 if len(y) >= 50 else np.zeros(len(y), bool)
+    raw, dur = gestnet.raw_sequences(X)
+    real = np.array([not str(r.source).startswith("synthetic") for r in X])
+    w = np.where(real, real_weight, 1.0)
+    tr = ~val
+    net = gestnet.fit(raw[tr], dur[tr], yi[tr], len(classes), w[tr], epochs=epochs, width=width, seed=seed,
+                      progress=progress)
+    threshold, val_acc = 0.0, None
+    if val.any():
+        proba = gestnet.predict_proba(net, [X[i] for i in np.flatnonzero(val)])
+        threshold = _calibrate(proba, classes, y[val], frr)
+        val_acc = round(float(np.mean(np.argmax(proba, axis=1) == yi[val])), 4)
+    card = dict(card or {}, model="strong", width=width, epochs=epochs, n_train=int(tr.sum()),
+                n_negatives=len(negatives), n_real=int(real.sum()), real_weight=real_weight,
+                val_accuracy=val_acc, calibration=f"10% held out, false rejection {frr}")
+    return GestureModel(net, classes, threshold, card, "strong")
+
+
+def train(recs, model: str = "strong", seed: int = 0, negatives=(), **kw) -> GestureModel:
+    """Train a model of `model` kind ('rf' or 'strong')."""
+    if model == "rf":
+        return train_rf(recs, seed=seed, negatives=negatives, **{k: v for k, v in kw.items() if k in ("card", "frr")})
+    if model == "strong":
+        return train_strong(recs, seed=seed, negatives=negatives, **kw)
+    raise InputError(f"unknown model kind {model!r}; choose from {', '.join(MODEL_KINDS)}")
+
+
+def evaluate(model: GestureModel, recs) -> dict:
+    """Accuracy (a rejected gesture counts as wrong), rejections, per-class accuracy and confusion counts."""
+    recs = [r for r in recs]
+    if not recs:
+        raise InputError("no recordings to evaluate")
+    truth = [r.label for r in recs]
+    pred = [lab for lab, _ in model.predict(recs)]
+    per_class, confusion = {}, {}
+    for t, p in zip(truth, pred):
+        confusion.setdefault(t, {}).setdefault(p, 0)
+        confusion[t][p] += 1
+    for t in confusion:
+        per_class[t] = round(confusion[t].get(t, 0) / sum(confusion[t].values()), 4)
+    return {"accuracy": float(np.mean([t == p for t, p in zip(truth, pred)])), "n": len(recs),
+            "rejected": int(sum(p == REJECT for p in pred)), "per_class": per_class, "confusion": confusion}
 
 
 def default_model() -> GestureModel:
-    return GestureModel.load(DEFAULT_MODEL)
+    """The shipped model (`models/gesture.safetensors`, or the older `models/gesture.skops`)."""
+    return GestureModel.load(DEFAULT_MODEL if DEFAULT_MODEL.exists() else _LEGACY_MODEL)

@@ -147,3 +147,72 @@ def load_folder(folder) -> list[ImuRecording]:
     if not files:
         raise InputError(f"{folder}: no recordings named <letter>_<n>.csv")
     return [load_recording(p) for p in files]
+
+
+def load_dataset(*folders, symbols=None) -> tuple[list[ImuRecording], list[str]]:
+    """Load one or more folders of recordings as a dataset: (recordings, labels), optionally only `symbols`."""
+    recs = []
+    for f in folders:
+        recs += [r for r in load_folder(f) if symbols is None or r.label in symbols]
+    return recs, [r.label for r in recs]
+
+
+def _read_text(path: Path, what: str) -> str:
+    try:
+        return path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise InputError(f"{path}: no such {what}") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise InputError(f"{path}: cannot read {what}: {e.__class__.__name__}") from None
+
+
+def parse_stream(text: str, source: str = "stream") -> ImuRecording:
+    """Parse one of the glove's serial captures (both formats of the paper's `streams/`).
+
+    * headerless, 6 integer columns: raw accel X,Y,Z (16384/g) then raw gyro X,Y,Z (131 per deg/s), ~50 Hz;
+    * header `t,Ax,Ay,Az,Gx,Gy,Gz`: time in s, accel in g, gyro in deg/s; the rate comes from the times.
+    A garbled row (wrong column count, not a number) is skipped and counted in `extra['garbled']`.
+    """
+    lines = [ln.strip() for ln in io.StringIO(text) if ln.strip()]
+    if not lines:
+        raise InputError(f"{source}: empty stream")
+    header = [h.strip().lower() for h in lines[0].split(",")]
+    timed = header[:1] == ["t"]
+    if timed and header != ["t", "ax", "ay", "az", "gx", "gy", "gz"]:
+        raise InputError(f"{source}: header {lines[0][:60]!r}, expected t,Ax,Ay,Az,Gx,Gy,Gz")
+    rows, garbled = [], 0
+    for line in lines[1:] if timed else lines:
+        parts = line.split(",")
+        try:
+            vals = [float(p) for p in parts]
+        except ValueError:
+            garbled += 1
+            continue
+        if len(vals) != (7 if timed else 6) or not all(np.isfinite(vals)):
+            garbled += 1
+            continue
+        rows.append(vals)
+    if len(rows) < 2:
+        raise InputError(f"{source}: {len(rows)} readable rows, a stream needs at least 2")
+    a = np.asarray(rows)
+    if timed:
+        t = a[:, 0]
+        span = t[-1] - t[0]
+        if not span > 0:
+            raise InputError(f"{source}: times do not increase")
+        rate = (len(t) - 1) / span
+        accel, gyro = a[:, 1:4], a[:, 4:7]
+    else:
+        rate = PAPER_RATE_HZ
+        accel, gyro = a[:, 0:3] / COUNTS_PER_G, a[:, 3:6] / GYRO_COUNTS_PER_DPS
+    rec = ImuRecording(accel=accel, gyro=gyro, rate_hz=float(rate), label=None, source=source,
+                       extra={"garbled": garbled, "format": "timed-g" if timed else "raw6"})
+    if timed:
+        rec.extra["t"] = a[:, 0]
+    return rec
+
+
+def load_stream(path) -> ImuRecording:
+    """Load a raw glove capture (`data_from_Arduino.csv` or `imu_data.csv` style) as one unlabelled recording."""
+    path = Path(path)
+    return parse_stream(_read_text(path, "glove stream"), str(path))

@@ -1,61 +1,143 @@
 """Glove simulator: a person draws a symbol in the air wearing the IMU glove; we record the MPU-6050.
 
-Physical chain: the glyph's strokes (as the person draws them) -> hand path in a vertical plane in front
-of the body (size, slant, speed of this user) -> minimum-jerk timing per stroke with pauses -> hand
-acceleration -> plus gravity, seen through the wrist's rotation during the gesture and the way the glove
-sits on the hand -> MPU-6050 scale error, bias, noise, +-2 g clipping, int16 quantisation at ~50 Hz.
+The physical chain, one step per function:
+
+1. `letterform`: the strokes as *this* person draws the symbol (upper or lower case, stroke order and
+   direction variants, slant, width), from the glyph library's Hershey strokes.
+2. `hand_trajectory`: the hand's 3-D path in front of the body: the letter 20-60 cm tall in a roughly
+   vertical plane; every stroke piece between two corners is a minimum-jerk movement (Flash & Hogan), the
+   hand pauses between strokes and travels through the air to the next one; physiological tremor.
+3. `hand_attitude`: how the hand is held (fingers pitched down, rolled, yawed) and how the wrist turns as the
+   hand moves (pitch with height, roll and yaw with sideways travel, slow wobble), with the way the glove
+   sits on this user's hand on top.
+4. `simulate_gesture`: specific force (acceleration minus gravity) seen in the sensor frame, MPU-6050 scale
+   error, zero-g bias, noise, +-2 g clipping, int16 quantisation, ~50 Hz sampling with loop jitter, and the
+   flex sensor's clasp starting and stopping the recording a little before or after the motion.
+
+Non-gestures for training the "not a gesture" answer (`simulate_non_gesture`): shakes, random hand motions,
+half letters (clasp released early) and a still hand.
 """
 from __future__ import annotations
 
+import zlib
 from dataclasses import asdict, dataclass
 
 import numpy as np
+from scipy.ndimage import gaussian_filter1d
 from scipy.spatial.transform import Rotation
 
 from . import glyphs as G
-from .glove import COUNTS_PER_G, ImuRecording
+from .glove import COUNTS_PER_G, GYRO_COUNTS_PER_DPS, RAW_MAX, RAW_MIN, ImuRecording
 
 GRAVITY = 9.81
+FINE_HZ = 250.0
+#: Lower-case forms never used: they are another symbol's form (l = I = 1, i = I with a dot).
+_NO_LOWER = {"L", "I"}
+NON_GESTURES = ("shake", "random", "half", "still")
 
 
 @dataclass(frozen=True)
 class GloveUser:
-    """How one person draws and wears the glove."""
+    """How one person draws and wears the glove (every number is physical: metres, seconds, degrees, g)."""
 
     size_m: float            # letter height in the air
-    speed: float             # stroke speed factor (1 = average)
+    speed_mps: float         # mean hand speed along a stroke
+    t_min_s: float           # shortest stroke piece (reaction + acceleration time)
     slant_deg: float         # italic slant of the letterform
     aspect: float            # width / height stretch
-    mount_rpy_deg: tuple     # how the glove sits on the hand (sensor vs. hand frame)
-    wrist_gain: float        # how much the wrist turns with the hand's motion (rad per m)
-    bias_g: tuple            # accelerometer bias per axis
-    scale: tuple             # accelerometer scale error per axis
-    noise_g: float           # white noise
-    rate_hz: float           # sampling rate
+    lower_p: float           # how often this person draws a letter in lower case
+    variant_p: float         # how often a symbol is drawn with another stroke order / direction
+    style_seed: int          # fixes this person's letterform choices (people are consistent)
+    plane_tilt_deg: float    # the drawing plane leans back from vertical
+    pitch_deg: float         # fingers pointing down from horizontal (hand pose while drawing)
+    roll_deg: float
+    yaw_deg: float
+    mount_rpy_deg: tuple     # how the glove's board sits on the hand (nominal: x to the wrist, y right, z up)
+    approach_m: float        # the hand may still travel to the start point after the clasp
+    wrist_pitch_rad_m: float  # wrist pitch per metre of height change
+    wrist_roll_rad_m: float   # forearm roll per metre of sideways travel
+    wrist_yaw_rad_m: float    # forearm yaw per metre of sideways travel
+    wobble_deg: float        # slow attitude wobble
+    tremor_g: float          # physiological tremor, acceleration amplitude (8-12 Hz)
     pause_s: float           # pause between strokes
+    bias_g: tuple            # accelerometer zero-g offset per axis
+    scale: tuple             # accelerometer sensitivity error per axis
+    noise_g: float           # white noise (sensor + glove vibration)
+    rate_hz: float           # the Arduino loop's sampling rate
 
     def to_json(self) -> dict:
         return asdict(self)
 
 
 def random_user(rng: np.random.Generator) -> GloveUser:
-    """A plausible person: sizes 20-60 cm, speeds, slants, glove fits and sensor errors."""
-    return GloveUser(
-        size_m=float(rng.uniform(0.2, 0.6)),
-        speed=float(rng.uniform(0.7, 1.4)),
-        slant_deg=float(rng.normal(0, 8)),
-        aspect=float(rng.uniform(0.8, 1.25)),
-        mount_rpy_deg=tuple(float(x) for x in rng.normal(0, [12, 12, 15])),
-        wrist_gain=float(rng.uniform(0.5, 2.0)),
-        bias_g=tuple(float(x) for x in rng.normal(0, 0.02, 3)),
-        scale=tuple(float(x) for x in rng.normal(1, 0.02, 3)),
-        noise_g=float(rng.uniform(0.005, 0.02)),
-        rate_hz=float(rng.uniform(47, 53)),
-        pause_s=float(rng.uniform(0.02, 0.12)),
+    """A plausible person: letters 20-60 cm, speeds, slants, hand poses, glove fits and sensor errors."""
+    u = rng.uniform
+    size = float(u(0.2, 0.6))
+    return GloveUser(  # isochrony: people draw big letters faster, so durations vary less than sizes
+        size_m=size, speed_mps=size * float(u(1.0, 2.8)), t_min_s=float(u(0.08, 0.22)),
+        slant_deg=float(rng.normal(0, 8)), aspect=float(u(0.75, 1.3)), lower_p=float(u(0, 0.3)),
+        variant_p=float(u(0, 0.5)), style_seed=int(rng.integers(1 << 30)),
+        plane_tilt_deg=float(rng.normal(0, 10)), pitch_deg=float(u(-50, 40)), roll_deg=float(rng.normal(0, 15)),
+        yaw_deg=float(rng.normal(0, 15)), mount_rpy_deg=tuple(float(x) for x in rng.normal(0, [8, 8, 10]) + [0, 0, 180]),
+        wrist_pitch_rad_m=float(u(0.0, 2.0)), wrist_roll_rad_m=float(u(-1.0, 1.0)),
+        wrist_yaw_rad_m=float(u(0.0, 1.5)), wobble_deg=float(u(0, 8)), tremor_g=float(u(0.002, 0.02)),
+        pause_s=float(u(0.0, 0.12)), approach_m=float(u(0, 0.15)), bias_g=tuple(float(x) for x in rng.normal(0, [0.03, 0.03, 0.05])),
+        scale=tuple(float(x) for x in rng.normal(1, 0.02, 3)), noise_g=float(u(0.003, 0.02)),
+        rate_hz=float(u(46, 55)),
     )
 
 
-def _min_jerk_path(points: np.ndarray, duration: float, rate: float) -> np.ndarray:
+def _unit_height(strokes: list[np.ndarray]) -> list[np.ndarray]:
+    pts = np.vstack(strokes)
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    h = max(hi[1] - lo[1], 0.25 * (hi[0] - lo[0]), 1e-6)
+    return [(s - lo) / h for s in strokes]
+
+
+def letterform(symbol: str, user: GloveUser, rng: np.random.Generator) -> list[np.ndarray]:
+    """The strokes as this person draws `symbol`: unit height, slanted and stretched, in drawing order."""
+    name = G.glyph(symbol).name
+    style = np.random.default_rng([user.style_seed, zlib.crc32(name.encode())])
+    lower = len(name) == 1 and name.isalpha() and name not in _NO_LOWER and style.random() < user.lower_p
+    strokes = G._order_strokes(G._hershey_glyph(name.lower(), G.DEFAULT_FONT)) if lower else list(G.glyph(name).strokes)
+    strokes = [s.copy() for s in strokes]
+    variant = style.random() < user.variant_p
+    if rng.random() < 0.1:  # even a consistent writer sometimes draws it the other way
+        variant = not variant
+    if variant:
+        k = int(style.integers(len(strokes)))
+        if len(strokes) > 1 and style.random() < 0.5:
+            strokes.insert(0, strokes.pop(k))          # another stroke first
+        else:
+            strokes[k] = strokes[k][::-1].copy()        # a stroke drawn the other way round
+    strokes = _unit_height(strokes)
+    shear = np.tan(np.radians(user.slant_deg))
+    return [np.column_stack([(s[:, 0] + shear * s[:, 1]) * user.aspect, s[:, 1]]) for s in strokes]
+
+
+def _resample_polyline(p: np.ndarray, step: float) -> np.ndarray:
+    seg = np.linalg.norm(np.diff(p, axis=0), axis=1)
+    s = np.concatenate([[0], np.cumsum(seg)])
+    if s[-1] < 1e-9:
+        return p[:1].copy()
+    u = np.linspace(0, s[-1], max(2, int(np.ceil(s[-1] / step)) + 1))
+    return np.column_stack([np.interp(u, s, p[:, k]) for k in range(p.shape[1])])
+
+
+def _split_at_corners(p: np.ndarray, max_turn_deg: float = 55.0) -> list[np.ndarray]:
+    """Cut a stroke where its direction turns sharply: the hand stops there and starts a new movement."""
+    if len(p) < 3:
+        return [p]
+    d = np.diff(p, axis=0)
+    ang = np.degrees(np.arctan2(d[:, 2], d[:, 0]))  # in the drawing plane (x right, z up)
+    turn = np.abs((np.diff(ang) + 180) % 360 - 180)
+    cuts = [i + 1 for i in np.flatnonzero(turn > max_turn_deg)]
+    bounds = [0] + cuts + [len(p) - 1]
+    return [p[a:b + 1] for a, b in zip(bounds, bounds[1:]) if b > a]
+
+
+def _min_jerk(points: np.ndarray, duration: float, rate: float) -> np.ndarray:
+    """Travel along `points` with the minimum-jerk time course (rest to rest): straight moves."""
     seg = np.linalg.norm(np.diff(points, axis=0), axis=1)
     s = np.concatenate([[0], np.cumsum(seg)])
     n = max(2, int(round(duration * rate)))
@@ -64,67 +146,167 @@ def _min_jerk_path(points: np.ndarray, duration: float, rate: float) -> np.ndarr
     return np.column_stack([np.interp(u, s, points[:, k]) for k in range(points.shape[1])])
 
 
-def hand_path(symbol: str, user: GloveUser, rng: np.random.Generator, rate: float = 200.0) -> np.ndarray:
-    """The hand's 2-D path (x right, y up, metres) sampled at `rate`, pen-up moves included."""
-    g = G.glyph(symbol)
-    shear = np.tan(np.radians(user.slant_deg))
-    out = []
-    prev = None
-    for stroke in g.strokes:
-        p = stroke.copy()
-        p[:, 0] = (p[:, 0] + shear * p[:, 1]) * user.aspect
-        p = p * user.size_m + rng.normal(0, 0.01 * user.size_m, p.shape)  # hand-drawn wobble
-        if prev is not None:
-            hop = np.vstack([prev, p[0]])
-            d = np.linalg.norm(p[0] - prev)
-            out.append(_min_jerk_path(hop, max(0.12, 0.5 * d / (user.speed * 0.8)), rate))
-        length = np.linalg.norm(np.diff(p, axis=0), axis=1).sum()
-        dur = max(0.2, length / (user.speed * 0.9)) * rng.uniform(0.9, 1.1)
-        out.append(_min_jerk_path(p, dur, rate))
-        out.append(np.repeat(p[-1:], int(user.pause_s * rate), axis=0))
-        prev = p[-1]
-    return np.vstack(out)
+def _power_law(points: np.ndarray, duration: float, rate: float) -> np.ndarray:
+    """Travel along a curved piece with the two-thirds power law (speed ~ curvature^(-1/3)), starting and
+    ending at rest with minimum-jerk-like ramps: how people draw curves."""
+    seg = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    s = np.concatenate([[0], np.cumsum(seg)])
+    if len(points) < 5 or s[-1] < 1e-6:
+        return _min_jerk(points, duration, rate)
+    d1 = np.gradient(points, s, axis=0)
+    d2 = np.gradient(d1, s, axis=0)
+    curv = np.linalg.norm(np.cross(d1, d2), axis=1) / np.maximum(np.linalg.norm(d1, axis=1) ** 3, 1e-9)
+    curv = gaussian_filter1d(curv, 2)
+    v = np.clip(curv, 1.0 / s[-1], None) ** (-1.0 / 3.0)
+    ramp = np.clip(np.minimum(s, s[-1] - s) / (0.15 * s[-1]), 0, 1)
+    v = v * (np.sin(0.5 * np.pi * ramp) ** 2 + 0.03)
+    t = np.concatenate([[0], np.cumsum(seg / (0.5 * (v[1:] + v[:-1])))])
+    t = t * duration / t[-1]
+    n = max(2, int(round(duration * rate)))
+    tq = np.linspace(0, duration, n)
+    return np.column_stack([np.interp(tq, t, points[:, k]) for k in range(points.shape[1])])
+
+
+def _move(piece: np.ndarray, duration: float, rate: float) -> np.ndarray:
+    """A straight piece is one minimum-jerk move; a curved one follows the power law."""
+    length = np.linalg.norm(np.diff(piece, axis=0), axis=1).sum()
+    chord = np.linalg.norm(piece[-1] - piece[0])
+    return _min_jerk(piece, duration, rate) if chord > 0.97 * length else _power_law(piece, duration, rate)
+
+
+def hand_trajectory(strokes: list[np.ndarray], user: GloveUser, rng: np.random.Generator,
+                    rate: float = FINE_HZ) -> np.ndarray:
+    """The hand's path (N,3) in metres, world frame x right, y forward, z up, sampled at `rate`."""
+    size = user.size_m * rng.uniform(0.9, 1.1)
+    speed = user.speed_mps * rng.uniform(0.85, 1.15)
+    out, prev = [], None
+    if rng.random() < 0.5 and user.approach_m > 0.01:  # clasped before reaching the first point
+        first = np.array([strokes[0][0, 0] * size, 0, strokes[0][0, 1] * size])
+        d = rng.normal(0, 1, 3) * [1, 0.3, 1] + [0, 0, -1]
+        prev = first + user.approach_m * rng.uniform(0.3, 1) * d / np.linalg.norm(d)
+    for stroke in strokes:
+        p = _resample_polyline(stroke * size, 0.01)
+        p = p + gaussian_filter1d(rng.normal(0, 0.04 * size, p.shape), 8, axis=0)  # hand-drawn wobble
+        p3 = np.column_stack([p[:, 0], np.zeros(len(p)), p[:, 1]])
+        if prev is not None:  # travel through the air to the next stroke, a little off the plane
+            mid = (prev + p3[0]) / 2 + [0, -rng.uniform(0.0, 0.04), 0]
+            hop = _resample_polyline(np.vstack([prev, mid, p3[0]]), 0.01)
+            d = np.linalg.norm(p3[0] - prev)
+            out.append(_min_jerk(hop, user.t_min_s + d / (1.3 * speed), rate))
+            out.append(np.repeat(p3[:1], int(user.pause_s * rng.uniform(0.5, 1.5) * rate), axis=0))
+        for piece in _split_at_corners(p3):
+            length = np.linalg.norm(np.diff(piece, axis=0), axis=1).sum()
+            out.append(_move(piece, user.t_min_s + length / speed, rate))
+            out.append(np.repeat(piece[-1:], int(rng.uniform(0.0, 0.04) * rate), axis=0))
+        prev = p3[-1]
+    xyz = np.vstack(out)
+    xyz = gaussian_filter1d(xyz, 0.02 * rate, axis=0, mode="nearest")  # the arm is a low-pass
+    t = np.arange(len(xyz)) / rate
+    f_tremor = rng.uniform(8, 12)
+    amp = user.tremor_g * GRAVITY / (2 * np.pi * f_tremor) ** 2
+    xyz = xyz + amp * np.sin(2 * np.pi * f_tremor * t[:, None] + rng.uniform(0, 2 * np.pi, 3))
+    tilt = Rotation.from_euler("x", user.plane_tilt_deg, degrees=True)  # plane leans back
+    return tilt.apply(xyz - xyz.mean(axis=0))
+
+
+# hand frame: x along the fingers (forward), y to the left, z out of the back of the hand (up)
+_HAND_TO_WORLD = Rotation.from_matrix([[0, -1, 0], [1, 0, 0], [0, 0, 1]])
+
+
+def hand_attitude(xyz: np.ndarray, user: GloveUser, rng: np.random.Generator, rate: float = FINE_HZ) -> Rotation:
+    """Sensor-to-world rotation at every sample: hand pose, wrist turning with the motion, glove fit."""
+    n = len(xyz)
+    wob = gaussian_filter1d(rng.normal(0, 1, (n, 3)), 0.25 * rate, axis=0, mode="nearest")
+    wob = np.radians(user.wobble_deg) * wob / (wob.std(axis=0) + 1e-9)
+    x, z = xyz[:, 0], xyz[:, 2]
+    yaw = np.radians(user.yaw_deg) + user.wrist_yaw_rad_m * x + wob[:, 0]
+    pitch = np.radians(user.pitch_deg) + user.wrist_pitch_rad_m * z + wob[:, 1]
+    roll = np.radians(user.roll_deg) + user.wrist_roll_rad_m * x + wob[:, 2]
+    # hand frame: yaw about world up, then pitch about the hand's y (fingers down), then roll about x
+    hand = Rotation.from_euler("ZYX", np.column_stack([yaw, pitch, roll]))
+    mount = Rotation.from_euler("xyz", user.mount_rpy_deg, degrees=True)
+    return _HAND_TO_WORLD * hand * mount
+
+
+def _record(xyz: np.ndarray, attitude: Rotation, user: GloveUser, rng: np.random.Generator, label, source,
+            rate: float = FINE_HZ) -> ImuRecording:
+    """What the MPU-6050 on the glove reports while the hand follows `xyz` with `attitude`."""
+    dt = 1 / rate
+    acc = np.gradient(np.gradient(xyz, dt, axis=0), dt, axis=0)
+    f_world = (acc + [0, 0, GRAVITY]) / GRAVITY           # specific force, in g
+    f_sensor = attitude.inv().apply(f_world)
+    omega = (attitude[:-1].inv() * attitude[1:]).as_rotvec() * rate  # body rates, rad/s
+    omega = np.degrees(np.vstack([omega, omega[-1:]]))
+    # the clasp: recording starts/stops a little before or after the motion (negative = motion cut)
+    lead, tail = rng.uniform(-0.05, 0.08), rng.uniform(-0.05, 0.08)
+    pad = lambda a, k: np.vstack([np.repeat(a[:1], max(k, 0), 0), a[max(-k, 0):]])  # noqa: E731
+    i0, i1 = int(lead * rate), int(tail * rate)
+    f_sensor = pad(pad(f_sensor, i0)[::-1], i1)[::-1]
+    omega = pad(pad(omega, i0)[::-1], i1)[::-1]
+    duration = len(f_sensor) / rate
+    n = max(12, int(duration * user.rate_hz))
+    t = (np.arange(n) + rng.uniform(-0.15, 0.15, n)) / user.rate_hz  # Arduino loop jitter
+    t = np.clip(t, 0, (len(f_sensor) - 1) / rate)
+    t_fine = np.arange(len(f_sensor)) / rate
+    f = np.column_stack([np.interp(t, t_fine, f_sensor[:, k]) for k in range(3)])
+    w = np.column_stack([np.interp(t, t_fine, omega[:, k]) for k in range(3)])
+    f = f * user.scale + user.bias_g + rng.normal(0, user.noise_g, f.shape)
+    counts = np.clip(np.round(f * COUNTS_PER_G), RAW_MIN, RAW_MAX)
+    gyro = np.clip(np.round((w + rng.normal(0, 0.5, w.shape)) * GYRO_COUNTS_PER_DPS), RAW_MIN, RAW_MAX)
+    return ImuRecording(accel=counts / COUNTS_PER_G, rate_hz=user.rate_hz, gyro=gyro / GYRO_COUNTS_PER_DPS,
+                        label=label, source=source)
 
 
 def simulate_gesture(symbol: str, user: GloveUser, rng: np.random.Generator) -> ImuRecording:
     """One recording of `user` drawing `symbol`, as the glove's accelerometer reports it (g)."""
-    fine = 200.0
-    path = hand_path(symbol, user, rng, fine)
-    # clasp timing jitter: the flex sensor starts/stops the recording a little before/after the motion
-    lead, tail = rng.uniform(0.0, 0.15, 2)
-    path = np.vstack([np.repeat(path[:1], int(lead * fine), 0), path, np.repeat(path[-1:], int(tail * fine), 0)])
-    xyz = np.column_stack([path[:, 0], np.zeros(len(path)), path[:, 1]])  # drawing plane x-z, z up
-    dt = 1 / fine
-    vel = np.gradient(xyz, dt, axis=0)
-    acc = np.gradient(vel, dt, axis=0)
-    # wrist rotation: the hand tilts as it moves (pitch with height, roll with sideways position)
-    centred = xyz - xyz.mean(axis=0)
-    angles = np.column_stack([centred[:, 2] * user.wrist_gain, centred[:, 0] * user.wrist_gain * 0.7,
-                              centred[:, 0] * user.wrist_gain * 0.3])
-    hand = Rotation.from_euler("xyz", angles)
-    mount = Rotation.from_euler("xyz", user.mount_rpy_deg, degrees=True)
-    # specific force in the world frame (what an accelerometer measures): a - g, with g = (0,0,-9.81)
-    f_world = (acc + [0, 0, GRAVITY]) / GRAVITY
-    # sensor frame: the paper's glove has the hand's palm down, sensor z up -> world to sensor by hand, mount
-    f_sensor = (hand * mount).inv().apply(f_world)
-    # resample to the glove's rate
-    n = max(10, int(len(path) / fine * user.rate_hz))
-    t_fine = np.arange(len(path)) / fine
-    t = np.arange(n) / user.rate_hz
-    f = np.column_stack([np.interp(t, t_fine, f_sensor[:, k]) for k in range(3)])
-    f = f * user.scale + user.bias_g + rng.normal(0, user.noise_g, f.shape)
-    counts = np.clip(np.round(f * COUNTS_PER_G), -32768, 32767)
-    return ImuRecording(accel=counts / COUNTS_PER_G, rate_hz=user.rate_hz, label=symbol,
-                        source=f"synthetic:{symbol}")
+    xyz = hand_trajectory(letterform(symbol, user, rng), user, rng)
+    name = G.glyph(symbol).name
+    return _record(xyz, hand_attitude(xyz, user, rng), user, rng, name, f"synthetic:{name}")
 
 
-def synthetic_dataset(symbols, users: int, per_user: int, seed: int = 0) -> list[ImuRecording]:
-    """`per_user` recordings of every symbol by each of `users` random simulated users."""
+def simulate_non_gesture(kind: str, user: GloveUser, rng: np.random.Generator, symbols=G.SYMBOLS) -> ImuRecording:
+    """A clasped-hand motion that is not a symbol: 'shake', 'random' motion, 'half' a letter, 'still' hand."""
+    rate = FINE_HZ
+    if kind == "shake":
+        dur = rng.uniform(0.5, 1.8)
+        t = np.arange(int(dur * rate)) / rate
+        direction = rng.normal(0, 1, 3)
+        amp = rng.uniform(0.01, 0.08) * np.sin(np.pi * t / dur)  # grows and fades
+        xyz = (amp * np.sin(2 * np.pi * rng.uniform(2.5, 8) * t))[:, None] * direction / np.linalg.norm(direction)
+    elif kind == "random":
+        k = int(rng.integers(2, 7))
+        pts = rng.uniform(-0.5, 0.5, (k, 2)) * user.size_m * rng.uniform(0.5, 1.5)
+        xyz = hand_trajectory([np.vstack([[0, 0], pts]) if rng.random() < 0.5 else pts], user, rng)
+    elif kind == "half":
+        full = hand_trajectory(letterform(str(rng.choice(symbols)), user, rng), user, rng)
+        keep = rng.uniform(0.3, 0.6)
+        xyz = full[: max(int(keep * len(full)), 20)] if rng.random() < 0.7 else full[-max(int(keep * len(full)), 20):]
+    elif kind == "still":
+        xyz = gaussian_filter1d(rng.normal(0, 0.004, (int(rng.uniform(0.6, 1.6) * rate), 3)), 10, axis=0)
+    else:
+        raise ValueError(f"unknown non-gesture kind {kind!r}; choose from {NON_GESTURES}")
+    xyz = np.asarray(xyz)
+    return _record(xyz, hand_attitude(xyz, user, rng), user, rng, None, f"synthetic:not-a-gesture:{kind}")
+
+
+def synthetic_dataset(symbols, users: int, per_user: int, seed: int = 0, return_users: bool = False):
+    """`per_user` recordings of every symbol by each of `users` random simulated users.
+
+    With `return_users`, also the list of `GloveUser`s and the user index of every recording.
+    """
     rng = np.random.default_rng(seed)
-    out = []
-    for _ in range(users):
+    out, people, who = [], [], []
+    for i in range(users):
         user = random_user(rng)
+        people.append(user)
         for s in symbols:
             for _ in range(per_user):
                 out.append(simulate_gesture(s, user, rng))
-    return out
+                who.append(i)
+    return (out, people, who) if return_users else out
+
+
+def synthetic_non_gestures(n: int, seed: int = 0, symbols=G.SYMBOLS) -> list[ImuRecording]:
+    """`n` non-gestures of every kind in turn, each by a fresh random user (label None)."""
+    rng = np.random.default_rng(seed)
+    return [simulate_non_gesture(NON_GESTURES[i % len(NON_GESTURES)], random_user(rng), rng, symbols) for i in range(n)]

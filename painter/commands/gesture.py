@@ -1,4 +1,4 @@
-"""`dronelight gesture ...`: train, evaluate and apply gesture models."""
+"""`dronelight gesture ...`: the paper's protocol, the glove simulator, and training/evaluating/applying models."""
 from __future__ import annotations
 
 import shlex
@@ -20,20 +20,53 @@ def _letters(text: str) -> list[str]:
     return out
 
 
+def _positive(name, value, minimum=1):
+    if value < minimum:
+        raise InputError(f"{name} must be >= {minimum}, got {value}")
+
+
 def register(sub) -> None:
-    g = sub.add_parser("gesture", help="glove gesture recognition: train, eval, classify")
+    g = sub.add_parser("gesture", help="glove gesture recognition: paper protocol, simulator, train, eval, classify")
     gs = g.add_subparsers(dest="gesture_command", required=True)
 
+    p = gs.add_parser("paper", help="the paper's protocol on a folder of recordings (60/40 split, RF grid search)")
+    p.add_argument("--data", required=True, type=Path, help="folder of <letter>_<n>.csv recordings")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--repeats", type=int, default=1, help="run with this many seeds (seed, seed+1, ...)")
+    p.add_argument("--plot", type=Path, default=None, help="write the confusion matrix as a PNG")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_paper)
+
+    p = gs.add_parser("synth", help="simulate glove users drawing symbols; write recordings in the paper's format")
+    p.add_argument("--letters", default="SKOLJ", help="symbols: letters/digits, or ALL")
+    p.add_argument("--users", type=int, default=5)
+    p.add_argument("--per-user", type=int, default=5)
+    p.add_argument("--out", required=True, type=Path)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_synth)
+
     p = gs.add_parser("train", help="train a gesture model on real folders and/or simulated users")
-    p.add_argument("--out", required=True, type=Path, help="model path (.skops); a JSON card is written beside it")
+    p.add_argument("--out", required=True, type=Path, help="model path (.skops for rf, .safetensors for strong); "
+                                                          "a JSON card is written beside it")
     p.add_argument("--data", action="append", type=Path, default=[], help="folder of recordings (repeatable)")
     p.add_argument("--synthetic-users", type=int, default=0, help="simulated users to add")
-    p.add_argument("--per-user", type=int, default=3, help="recordings per symbol per simulated user")
+    p.add_argument("--per-user", type=int, default=2, help="recordings per symbol per simulated user")
+    p.add_argument("--negatives", type=int, default=None,
+                   help="simulated non-gestures (default: 3 per symbol per simulated user, at least 100)")
     p.add_argument("--letters", default="SKOLJ", help="symbols: letters/digits, or ALL")
-    p.add_argument("--model", default="rf", choices=["rf"])
+    p.add_argument("--model", default="rf", choices=["rf", "strong"])
+    p.add_argument("--epochs", type=int, default=20, help="strong model: training epochs")
+    p.add_argument("--real-weight", type=float, default=10.0, help="strong model: weight of a real recording")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_train)
+
+    p = gs.add_parser("eval", help="accuracy of a model on a folder of recordings (a rejection counts as wrong)")
+    p.add_argument("--model", type=Path, default=None, help="model (default: the shipped one)")
+    p.add_argument("--data", required=True, type=Path)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_eval)
 
     p = gs.add_parser("classify", help="print one label per recording file ('-' when rejected)")
     p.add_argument("--model", type=Path, default=None, help="model (default: the shipped one)")
@@ -42,13 +75,104 @@ def register(sub) -> None:
     p.set_defaults(func=cmd_classify)
 
 
-def cmd_train(args) -> int:
-    from ..glove import load_folder
-    from ..glovesim import synthetic_dataset
-    from ..gesture import train_rf
+def cmd_paper(args) -> int:
+    import numpy as np
 
-    if args.synthetic_users < 0 or args.per_user < 1:
-        raise InputError("--synthetic-users must be >= 0 and --per-user >= 1")
+    from ..gesture import paper_protocol
+    from ..glove import load_folder
+
+    _positive("--repeats", args.repeats)
+    recs = load_folder(args.data)
+    runs = []
+    for k in range(args.repeats):
+        runs.append(paper_protocol(recs, seed=args.seed + k))
+        if not args.json:
+            info(f"seed {args.seed + k}: accuracy {runs[-1]['accuracy']:.3f} best {runs[-1]['best_params']}")
+    res = dict(runs[0])
+    if args.repeats > 1:
+        acc = [r["accuracy"] for r in runs]
+        res.update(accuracy_mean=float(np.mean(acc)), accuracy_min=float(np.min(acc)),
+                   precision_mean=float(np.mean([r["precision"] for r in runs])),
+                   recall_mean=float(np.mean([r["recall"] for r in runs])), accuracies=acc)
+    if args.plot:
+        _plot_confusion(args.plot, res["classes"], res["confusion"], f"paper protocol, seed {args.seed}: "
+                        f"accuracy {res['accuracy']:.2f}")
+        res["plot"] = str(args.plot)
+    emit_json(res) if args.json else info(f"accuracy {res['accuracy']:.3f}, precision {res['precision']:.3f}, "
+                                          f"recall {res['recall']:.3f} on {res['n_test']} test gestures")
+    return 0
+
+
+def _plot_confusion(path: Path, classes, matrix, title: str) -> None:
+    import io
+
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from ..fileio import atomic_write_bytes
+
+    fig, ax = plt.subplots(figsize=(1 + 0.6 * len(classes), 1 + 0.6 * len(classes)))
+    ax.imshow(matrix, cmap="Blues")
+    for i, row in enumerate(matrix):
+        for j, v in enumerate(row):
+            ax.text(j, i, str(v), ha="center", va="center")
+    ax.set_xticks(range(len(classes)), classes)
+    ax.set_yticks(range(len(classes)), classes)
+    ax.set_xlabel("predicted")
+    ax.set_ylabel("true")
+    ax.set_title(title, fontsize=9)
+    buf = io.BytesIO()
+    fig.tight_layout()
+    fig.savefig(buf, format="png", dpi=100)
+    plt.close(fig)
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def cmd_synth(args) -> int:
+    import json
+
+    import numpy as np
+    from tqdm import tqdm
+
+    from ..fileio import atomic_write_text
+    from ..glove import write_recording
+    from ..glovesim import random_user, simulate_gesture
+
+    _positive("--users", args.users)
+    _positive("--per-user", args.per_user)
+    letters = _letters(args.letters)
+    rng = np.random.default_rng(args.seed)
+    args.out.mkdir(parents=True, exist_ok=True)
+    counter = {s: 0 for s in letters}
+    users = []
+    for i in tqdm(range(args.users), desc="users", disable=args.json or args.users < 5):
+        user = random_user(rng)
+        files = []
+        for s in letters:
+            for _ in range(args.per_user):
+                counter[s] += 1
+                name = f"{s}_{counter[s]}.csv"
+                write_recording(args.out / name, simulate_gesture(s, user, rng))
+                files.append(name)
+        users.append({"user": i, **user.to_json(), "files": files})
+    manifest = {"generator": "painter.glovesim", "seed": args.seed, "letters": letters, "users": users,
+                "command": "dronelight " + shlex.join(sys.argv[1:])}
+    atomic_write_text(args.out / "manifest.json", json.dumps(manifest, indent=1) + "\n")
+    res = {"out": str(args.out), "files": sum(counter.values()), "users": args.users, "letters": letters}
+    emit_json(res) if args.json else info(f"wrote {res['files']} recordings of {args.users} users to {args.out}")
+    return 0
+
+
+def cmd_train(args) -> int:
+    from ..gesture import train
+    from ..glove import load_folder
+    from ..glovesim import synthetic_dataset, synthetic_non_gestures
+
+    if args.synthetic_users < 0:
+        raise InputError("--synthetic-users must be >= 0")
+    _positive("--per-user", args.per_user)
+    _positive("--epochs", args.epochs)
     letters = _letters(args.letters)
     recs = []
     for d in args.data:
@@ -56,22 +180,46 @@ def cmd_train(args) -> int:
     recs += synthetic_dataset(letters, args.synthetic_users, args.per_user, seed=args.seed)
     if len({r.label for r in recs}) < 2:
         raise InputError("need recordings of at least two symbols: give --data and/or --synthetic-users")
+    n_neg = args.negatives if args.negatives is not None else max(100, 3 * len(letters) * args.synthetic_users)
+    negatives = synthetic_non_gestures(n_neg, seed=args.seed + 7919, symbols=letters)
     card = {"data": {"folders": [str(d) for d in args.data], "synthetic_users": args.synthetic_users,
-                     "per_user": args.per_user, "letters": "".join(letters) if len(letters) < 36 else "ALL"},
+                     "per_user": args.per_user, "negatives": n_neg,
+                     "letters": "".join(letters) if len(letters) < len(G.SYMBOLS) else "ALL"},
             "seed": args.seed, "command": "dronelight " + shlex.join(sys.argv[1:])}
-    model = train_rf(recs, seed=args.seed, card=card)
+    kw = {"card": card}
+    if args.model == "strong":
+        kw.update(epochs=args.epochs, real_weight=args.real_weight)
+        if not args.json:
+            kw["progress"] = lambda ep, loss: info(f"epoch {ep}/{args.epochs} loss {loss:.3f}")
+    model = train(recs, model=args.model, seed=args.seed, negatives=negatives, **kw)
     model.save(args.out)
-    summary = {"out": str(args.out), "n_train": len(recs), "classes": model.classes,
-               "threshold": round(model.threshold, 4)}
-    emit_json(summary) if args.json else info(f"trained on {len(recs)} gestures -> {args.out}")
+    summary = {"out": str(args.out), "model": args.model, "n_train": len(recs), "n_negatives": n_neg,
+               "classes": model.classes, "threshold": round(model.threshold, 4)}
+    emit_json(summary) if args.json else info(f"trained {args.model} on {len(recs)} gestures -> {args.out}")
+    return 0
+
+
+def _model(path):
+    from ..gesture import GestureModel, default_model
+
+    return GestureModel.load(path) if path else default_model()
+
+
+def cmd_eval(args) -> int:
+    from ..gesture import evaluate
+    from ..glove import load_folder
+
+    model = _model(args.model)
+    res = evaluate(model, load_folder(args.data))
+    emit_json(res) if args.json else info(f"accuracy {res['accuracy']:.3f} on {res['n']} gestures, "
+                                          f"{res['rejected']} rejected")
     return 0
 
 
 def cmd_classify(args) -> int:
     from ..glove import load_recording
-    from ..gesture import GestureModel, default_model
 
-    model = GestureModel.load(args.model) if args.model else default_model()
+    model = _model(args.model)
     recs = [load_recording(f) for f in args.files]
     preds = model.predict(recs)
     if args.json:

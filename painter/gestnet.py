@@ -1,0 +1,127 @@
+"""The `strong` gesture model: a small 1-D CNN in torch over the gesture resampled to a fixed length.
+
+Input of one gesture: the accelerometer resampled to `RAW_LEN` points over its whole duration, plus its
+duration. The network sees it cropped and resampled to `SEQ_LEN` points, as 8 channels: the motion
+(per-axis mean removed, divided by its rms), the mean (where gravity sits: the hand's pose), log rms and
+log duration. Training augments every batch: small sensor rotations (how the glove sits), crops (clasp
+timing), and amplitude changes.
+"""
+from __future__ import annotations
+
+import numpy as np
+import torch
+from torch import nn
+
+RAW_LEN = 96
+SEQ_LEN = 64
+CHANNELS = 8
+
+
+def raw_sequences(recs) -> tuple[np.ndarray, np.ndarray]:
+    """(B,3,RAW_LEN) accelerometer resampled over each gesture's duration, and (B,) durations in s."""
+    out = np.empty((len(recs), 3, RAW_LEN), dtype=np.float32)
+    dur = np.empty(len(recs), dtype=np.float32)
+    grid = np.linspace(0, 1, RAW_LEN)
+    for i, r in enumerate(recs):
+        a = r.accel
+        t = np.linspace(0, 1, len(a))
+        out[i] = np.stack([np.interp(grid, t, a[:, k]) for k in range(3)])
+        dur[i] = len(a) / r.rate_hz
+    return out, dur
+
+
+def network_input(raw: torch.Tensor, dur: torch.Tensor, start=None, end=None) -> torch.Tensor:
+    """Crop [start, end] (fractions, per gesture) of the raw sequences, resample to SEQ_LEN, make channels."""
+    b = raw.shape[0]
+    if start is None:
+        start, end = torch.zeros(b), torch.ones(b)
+    pos = start[:, None] + (end - start)[:, None] * torch.linspace(0, 1, SEQ_LEN)[None, :]
+    idx = pos.clamp(0, 1) * (RAW_LEN - 1)
+    lo = idx.floor().long().clamp(max=RAW_LEN - 2)
+    w = (idx - lo).unsqueeze(1)
+    g_lo = torch.gather(raw, 2, lo.unsqueeze(1).expand(-1, 3, -1))
+    g_hi = torch.gather(raw, 2, (lo + 1).unsqueeze(1).expand(-1, 3, -1))
+    x = g_lo * (1 - w) + g_hi * w
+    mean = x.mean(dim=2, keepdim=True)
+    motion = x - mean
+    rms = motion.pow(2).mean(dim=(1, 2), keepdim=True).sqrt().clamp_min(1e-3)
+    d = (dur * (end - start)).clamp_min(0.05)
+    const = torch.cat([mean, rms.log().expand(-1, 1, 1), d.log().view(b, 1, 1)], dim=1).expand(-1, -1, SEQ_LEN)
+    return torch.cat([motion / rms, const], dim=1)
+
+
+class GestureNet(nn.Module):
+    """Conv1d blocks -> global average and max pooling -> linear head over the classes."""
+
+    def __init__(self, n_classes: int, width: int = 64):
+        super().__init__()
+
+        def block(cin, cout, k):
+            return [nn.Conv1d(cin, cout, k, padding=k // 2, bias=False), nn.BatchNorm1d(cout), nn.ReLU()]
+
+        self.features = nn.Sequential(*block(CHANNELS, width, 5), *block(width, width, 5), nn.MaxPool1d(2),
+                                      *block(width, 2 * width, 5), nn.MaxPool1d(2), *block(2 * width, 2 * width, 3))
+        self.dropout = nn.Dropout(0.2)
+        self.head = nn.Linear(4 * width, n_classes)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        h = self.features(x)
+        return self.head(self.dropout(torch.cat([h.mean(dim=2), h.amax(dim=2)], dim=1)))
+
+
+def _random_rotations(b: int, max_deg: float, gen: torch.Generator) -> torch.Tensor:
+    axis = torch.randn(b, 3, generator=gen)
+    axis = axis / axis.norm(dim=1, keepdim=True)
+    ang = torch.deg2rad(torch.rand(b, generator=gen) * max_deg)
+    kx = torch.zeros(b, 3, 3)
+    kx[:, 0, 1], kx[:, 0, 2], kx[:, 1, 2] = -axis[:, 2], axis[:, 1], -axis[:, 0]
+    kx = kx - kx.transpose(1, 2)
+    s, c = ang.sin().view(b, 1, 1), ang.cos().view(b, 1, 1)
+    return torch.eye(3) + s * kx + (1 - c) * kx @ kx
+
+
+def augment(raw: torch.Tensor, dur: torch.Tensor, gen: torch.Generator):
+    """A randomly changed copy of a batch: rotation, amplitude of the motion, crop of either end."""
+    b = raw.shape[0]
+    x = _random_rotations(b, 20.0, gen) @ raw
+    mean = x.mean(dim=2, keepdim=True)
+    x = mean + (x - mean) * (0.8 + 0.45 * torch.rand(b, 1, 1, generator=gen))
+    start = torch.rand(b, generator=gen) * 0.08
+    end = 1 - torch.rand(b, generator=gen) * 0.08
+    return network_input(x, dur, start, end)
+
+
+def fit(raw: np.ndarray, dur: np.ndarray, y: np.ndarray, n_classes: int, weights: np.ndarray | None = None,
+        epochs: int = 20, width: int = 64, seed: int = 0, batch: int = 128, progress=None) -> GestureNet:
+    """Train a GestureNet with AdamW and a one-cycle schedule on augmented batches."""
+    torch.manual_seed(seed)
+    gen = torch.Generator().manual_seed(seed)
+    net = GestureNet(n_classes, width)
+    raw_t, dur_t, y_t = torch.from_numpy(raw), torch.from_numpy(dur), torch.from_numpy(y.astype(np.int64))
+    w_t = torch.ones(len(y)) if weights is None else torch.from_numpy(weights.astype(np.float32))
+    steps = max(1, int(np.ceil(len(y) / batch)))
+    opt = torch.optim.AdamW(net.parameters(), lr=3e-3, weight_decay=1e-3)
+    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=3e-3, total_steps=epochs * steps)
+    lossf = nn.CrossEntropyLoss(reduction="none", label_smoothing=0.05)
+    net.train()
+    for ep in range(epochs):
+        order = torch.multinomial(w_t, len(y), replacement=True, generator=gen)  # weighted resampling
+        for k in range(steps):
+            idx = order[k * batch:(k + 1) * batch]
+            loss = lossf(net(augment(raw_t[idx], dur_t[idx], gen)), y_t[idx]).mean()
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+            sched.step()
+        if progress:
+            progress(ep + 1, float(loss))
+    net.eval()
+    return net
+
+
+@torch.no_grad()
+def predict_proba(net: GestureNet, recs) -> np.ndarray:
+    """Class probabilities (B, n_classes) for recordings."""
+    raw, dur = raw_sequences(recs)
+    logits = net(network_input(torch.from_numpy(raw), torch.from_numpy(dur)))
+    return torch.softmax(logits, dim=1).numpy()
