@@ -65,7 +65,7 @@ def test_fly_s_through_cflib_matches_plan_and_switches_led(vehicle, plan_s, tmp_
     planned = _switch_times(plan_s.t, plan_s.led_on)
     flown = _switch_times(log.t - log.plan_start_s, log.led_on)
     assert out["led_switches"] == len(planned) == len(flown)
-    assert np.max(np.abs(flown - planned)) < 0.1
+    assert np.max(np.abs(flown - planned)) < 0.15  # within the stroke-end hold
     # and the vehicle itself showed it (its own record), and is back on the ground with motors off
     t_up = next(t for t, e in vehicle.events if e == "takeoff")
     hist = [h for h in vehicle.history if h[0] >= t_up]  # (before take-off it showed its boot animation)

@@ -22,6 +22,7 @@ OFFLINE_URI = "udp://127.0.0.1:19850"
 TRAJECTORY_ID = 1
 EFFECT_OFF, EFFECT_SOLID = 0, 7
 FIT_TOLERANCE_M = 0.002
+TRAJ_MEM_BYTES, PIECE_BYTES = 4096, 132  # the firmware's trajectory memory; one Poly4D piece
 
 
 def _hermite7(t0: float, t1: float, end0: np.ndarray, end1: np.ndarray) -> np.ndarray:
@@ -38,14 +39,26 @@ def _hermite7(t0: float, t1: float, end0: np.ndarray, end1: np.ndarray) -> np.nd
     return np.linalg.solve(np.array(rows), np.concatenate([end0, end1]))
 
 
-def fit_pieces(plan: FlightPlan, tolerance_m: float = FIT_TOLERANCE_M) -> list[tuple]:
-    """The plan as (duration, cx[8], cy[8], cz[8], cyaw[8]) pieces: degree-7 Hermite pieces between LED
-    switches, halved until every plan sample is within `tolerance_m` of the piece."""
+def fit_pieces(plan: FlightPlan, max_pieces: int = TRAJ_MEM_BYTES // PIECE_BYTES) -> list[tuple]:
+    """The plan as (duration, cx[8], cy[8], cz[8], cyaw[8]) polynomial pieces that fit `max_pieces`: the
+    planner's export where it fits, else our own fit with the tolerance relaxed (2, 4, 8 mm) until it fits."""
     try:
         from ..export import crazyflie_pieces
-        return [(float(d), *(np.asarray(c, float) for c in cs)) for d, *cs in crazyflie_pieces(plan)]
+        pieces = [(float(d), *(np.asarray(c, float) for c in cs)) for d, *cs in crazyflie_pieces(plan)]
+        if len(pieces) <= max_pieces:
+            return pieces
     except ImportError:
         pass
+    for tol in (FIT_TOLERANCE_M, 2 * FIT_TOLERANCE_M, 4 * FIT_TOLERANCE_M):
+        pieces = _fit(plan, tol)
+        if len(pieces) <= max_pieces:
+            break
+    return pieces
+
+
+def _fit(plan: FlightPlan, tolerance_m: float) -> list[tuple]:
+    """Degree-7 Hermite pieces between LED switches, halved until every plan sample is within
+    `tolerance_m` of its piece."""
     t, p = plan.t, plan.xyz
     derivs = [p]
     for _ in range(3):
@@ -254,12 +267,12 @@ class CrazyflieDrone(Drone):
         """Write the plan into the trajectory memory and define it; returns the number of pieces."""
         from cflib.crazyflie.mem import MemoryElement, Poly4D
 
-        pieces = fit_pieces(plan)
         mems = self.cf.mem.get_mems(MemoryElement.TYPE_TRAJ)
         if not mems:
             raise DroneError(f"crazyflie at {self.uri}: firmware has no trajectory memory")
         mem = mems[0]
-        need = 132 * len(pieces)
+        pieces = fit_pieces(plan, mem.size // PIECE_BYTES)
+        need = PIECE_BYTES * len(pieces)
         if need > mem.size:
             raise DroneError(f"crazyflie at {self.uri}: the plan needs {len(pieces)} trajectory pieces "
                              f"({need} bytes), the trajectory memory holds {mem.size} bytes")
