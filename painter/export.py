@@ -141,6 +141,29 @@ def sample_pieces(pieces, rate_hz: float = 1000.0, deriv: int = 0) -> tuple[np.n
     return np.concatenate(ts), np.vstack(vs)
 
 
+#: Poly4D pieces that fit the Crazyflie's 4 KiB trajectory memory (132 bytes each: 33 floats).
+CRAZYFLIE_MEMORY_PIECES = 4096 // 132
+
+
+def memory_batches(pieces: list, capacity: int = CRAZYFLIE_MEMORY_PIECES) -> list[list]:
+    """Split pieces into consecutive batches that each fit the trajectory memory, cutting where the drone is at
+    rest when it can (the next batch is uploaded and started there); a stroke longer than a whole memory is
+    cut between two pieces, where position, velocity, acceleration and jerk still match."""
+    def at_rest(p):
+        return float(np.linalg.norm([polyval(c, p[0], 1) for c in p[1:4]])) < 1e-3
+
+    batches, cur = [], []
+    for piece in pieces:
+        cur.append(piece)
+        if len(cur) == capacity:
+            cut = max((i for i, p in enumerate(cur) if at_rest(p) and i >= capacity // 3), default=len(cur) - 1)
+            batches.append(cur[:cut + 1])
+            cur = cur[cut + 1:]
+    if cur:
+        batches.append(cur)
+    return batches
+
+
 def led_events(plan: FlightPlan) -> list[tuple[float, tuple]]:
     """The LED's switch times: [(t, (r, g, b))], the first at the plan's start, one per colour change."""
     out = [(float(plan.t[0]), tuple(float(v) for v in plan.rgb[0]))]

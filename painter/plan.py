@@ -1,9 +1,11 @@
 """Flight plans: text -> glyph strokes -> a timed 3-D path with the LED on while a stroke is painted.
 
 World frame (the camera's view): x to the right, y away from the camera, z up; letters are painted in the
-x-z plane at y = 0. The time law is minimum-jerk: each pen-down piece (a stroke split at its sharp
-corners) and each pen-up move is a rest-to-rest quintic in arc length, slowed until speed and
-acceleration (tangential and centripetal) stay within the limits at every sample.
+x-z plane at y = 0. Each stroke is cut only at its sharp corners (the drone stops there); gentle bends are
+rounded and flown through at the speed their curvature allows; every rest-to-rest move is then smoothed in
+time so the motion is jerk-continuous, and checked numerically against v_max and a_max (see "the time law").
+In the `inplace` layout the LED is off CHAR_GAP_S between characters and never longer than
+PEN_UP_DARK_MAX_S inside one, so a camera can cut the message into characters by darkness alone.
 """
 from __future__ import annotations
 

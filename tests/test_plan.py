@@ -206,3 +206,10 @@ def test_plan_file_roundtrip_keeps_chars(tmp_path):
     plan.save(tmp_path / "p.json")
     back = FlightPlan.load(tmp_path / "p.json")
     assert [c["symbol"] for c in back.chars] == ["A", "1"]
+
+
+def test_memory_batches_fit_the_crazyflie_and_keep_every_piece():
+    pieces = E.crazyflie_pieces(plan_text("SO"))
+    batches = E.memory_batches(pieces)
+    assert all(1 <= len(b) <= E.CRAZYFLIE_MEMORY_PIECES for b in batches)
+    assert [p for b in batches for p in b] == pieces and len(batches) >= len(pieces) / E.CRAZYFLIE_MEMORY_PIECES
