@@ -1,0 +1,183 @@
+"""Glove formats, the glove simulator, and the live sources (a pseudo-terminal as serial port, real UDP)."""
+import os
+import socket
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from painter import glyphs as G
+from painter.errors import InputError
+from painter.glove import load_dataset, load_folder, load_recording, load_stream, parse_stream, write_recording
+from painter.glovesim import (NON_GESTURES, random_user, simulate_gesture, simulate_non_gesture,
+                              synthetic_dataset)
+from painter.glovesource import Segmenter, open_glove, parse_line
+
+
+def test_paper_recordings_load_with_case_insensitive_labels(recordings_dir):
+    recs, labels = load_dataset(recordings_dir)
+    assert len(recs) == 49 and set(labels) == set("SKOLJ")
+    k = [r for r in recs if r.label == "K"]
+    assert len(k) == 12 and all(r.source.endswith(".csv") for r in k)
+    for r in recs:  # acceleration in g: gravity is about 1 g, nothing beyond the +-2 g range
+        assert 48 <= len(r) <= 90
+        assert 0.6 < np.linalg.norm(r.accel.mean(axis=0)) < 1.2
+        assert np.abs(r.accel).max() <= 32768 / 16384
+
+
+def test_both_stream_formats_load_in_g_and_deg_per_s(streams_dir):
+    raw = load_stream(streams_dir / "data_from_Arduino.csv")
+    timed = load_stream(streams_dir / "imu_data.csv")
+    for rec in (raw, timed):
+        assert rec.gyro is not None and rec.gyro.shape == rec.accel.shape
+        assert 0.7 < np.linalg.norm(np.median(rec.accel, axis=0)) < 1.3
+    first = np.array([-1188, -688, 15536]) / 16384
+    np.testing.assert_allclose(raw.accel[0], first)
+    np.testing.assert_allclose(raw.gyro[0], np.array([-2720, -394, 3902]) / 131)
+    assert 50 < timed.rate_hz < 58 and len(timed) == 2000
+
+
+def test_stream_skips_garbled_rows_and_refuses_a_bad_header():
+    rec = parse_stream("1,2,16384,0,0,0\ngarbage\n1,2,3\n5,6,16384,131,0,0\n")
+    assert len(rec) == 2 and rec.extra["garbled"] == 2
+    with pytest.raises(InputError, match="header"):
+        parse_stream("t,Ax,Ay\n0,1,2\n")
+
+
+def test_bad_recording_file_is_an_input_error_naming_the_file(tmp_path):
+    bad = tmp_path / "S_1.csv"
+    bad.write_text("1,2\n" * 20)
+    with pytest.raises(InputError, match="S_1.csv"):
+        load_recording(bad)
+    with pytest.raises(InputError, match="no recordings"):
+        load_folder(tmp_path / "empty") if (tmp_path / "empty").mkdir() is None else None
+
+
+def test_simulated_gesture_is_physical_and_round_trips_the_paper_format(tmp_path):
+    rng = np.random.default_rng(0)
+    users = [random_user(rng) for _ in range(6)]
+    for user in users:
+        assert 0.2 <= user.size_m <= 0.6 and 40 < user.rate_hz < 60
+        rec = simulate_gesture("S", user, rng)
+        assert rec.label == "S" and rec.gyro is not None
+        # at rest before the clasp and in the mean, the sensor sees about 1 g of gravity
+        assert 0.6 < np.linalg.norm(rec.accel.mean(axis=0)) < 1.3
+        assert np.abs(rec.accel).max() <= 2.0
+        assert 0.3 < rec.duration_s < 6
+        counts = rec.accel * 16384
+        np.testing.assert_array_equal(counts, np.round(counts))  # int16 quantisation
+        write_recording(tmp_path / "S_1.csv", rec)
+        np.testing.assert_array_equal(load_recording(tmp_path / "S_1.csv").accel, rec.accel)
+
+
+def test_simulator_draws_every_symbol_and_users_differ():
+    recs = synthetic_dataset(G.SYMBOLS, users=1, per_user=1, seed=3)
+    assert [r.label for r in recs] == list(G.SYMBOLS)
+    a, b = synthetic_dataset("O", users=2, per_user=1, seed=5)
+    assert not np.allclose(a.accel.mean(axis=0), b.accel.mean(axis=0), atol=0.02)  # glove fit, hand pose
+    # the same seed gives the same data
+    again = synthetic_dataset("O", users=2, per_user=1, seed=5)
+    np.testing.assert_array_equal(again[0].accel, a.accel)
+
+
+def test_non_gestures_have_no_label_and_shakes_are_fast():
+    rng = np.random.default_rng(1)
+    user = random_user(rng)
+    for kind in NON_GESTURES:
+        rec = simulate_non_gesture(kind, user, rng)
+        assert rec.label is None and len(rec) >= 10
+    shake = simulate_non_gesture("shake", user, rng).accel
+    still = simulate_non_gesture("still", user, rng).accel
+    assert np.diff(shake, axis=0).std() > 3 * np.diff(still, axis=0).std()
+
+
+def test_parse_line_units_and_garbage():
+    a, g, f = parse_line("16384,0,-16384,131,0,0,700")
+    np.testing.assert_allclose(a, [1, 0, -1])
+    np.testing.assert_allclose(g, [1, 0, 0])
+    assert f == 700
+    a, g, f = parse_line("0.5,0,1", units="g")
+    assert g is None and f is None and a[0] == 0.5
+    assert parse_line("1,2") is None and parse_line("1,x,3") is None and parse_line("1,2,3,4,5") is None
+
+
+def _lines_for(rec, flex=None, pad=25):
+    counts = rec.to_raw_counts()
+    rest = np.tile(counts[:1], (pad, 1))
+    rows = [(r, 100) for r in rest] + [(r, 900) for r in counts] + [(r, 100) for r in rest]
+    return [",".join(map(str, r)) + (f",{fx}" if flex else "") for r, fx in rows]
+
+
+def test_segmenter_cuts_by_flex_and_by_motion_energy():
+    rng = np.random.default_rng(2)
+    rec = simulate_gesture("O", random_user(rng), rng)
+    for flex in (True, False):
+        seg, out = Segmenter(rec.rate_hz), []
+        for ln in _lines_for(rec, flex) * 2:
+            r = seg.push(*parse_line(ln))
+            out += [r] if r is not None else []
+        last = seg.flush()
+        out += [last] if last is not None else []
+        assert len(out) == 2
+        if flex:
+            assert all(len(r) == len(rec) for r in out)
+        else:  # motion energy finds the gesture within a few samples of the clasp
+            assert all(abs(len(r) - len(rec)) < 0.5 * len(rec) for r in out)
+
+
+def test_serial_source_through_a_pseudo_terminal():
+    rng = np.random.default_rng(4)
+    rec = simulate_gesture("L", random_user(rng), rng)
+    master, slave = os.openpty()
+    lines = _lines_for(rec, flex=True)
+    lines.insert(10, "12,zz,1")           # garbled
+    lines.insert(40, "123,45")            # partial
+    def writer():
+        for ln in lines:
+            os.write(master, (ln + "\n").encode())
+        time.sleep(0.1)
+    t = threading.Thread(target=writer)
+    with open_glove(f"serial:{os.ttyname(slave)}?baud=115200", idle_timeout_s=0.8) as glove:
+        t.start()
+        got = list(glove.gestures())
+    t.join()
+    os.close(master)
+    os.close(slave)
+    assert len(got) == 1 and len(got[0]) == len(rec)
+    np.testing.assert_allclose(got[0].accel, rec.accel)
+    assert glove.stats["garbled"] == 2 and glove.stats["gestures"] == 1 and glove.stats["lines"] == len(lines)
+
+
+def test_udp_source_with_a_real_socket(udp_port):
+    rng = np.random.default_rng(5)
+    rec = simulate_gesture("S", random_user(rng), rng)
+    lines = _lines_for(rec, flex=False, pad=40) + ["not,a,line"]
+    with open_glove(f"udp:127.0.0.1:{udp_port}", idle_timeout_s=0.8) as glove:
+        def sender():
+            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+                for k in range(0, len(lines), 5):  # several lines per datagram, as a glove batching does
+                    s.sendto("\n".join(lines[k:k + 5]).encode(), ("127.0.0.1", udp_port))
+                    time.sleep(0.002)
+        t = threading.Thread(target=sender)
+        t.start()
+        got = list(glove.gestures())
+        t.join()
+    assert len(got) == 1 and glove.stats["garbled"] == 1
+    assert abs(len(got[0]) - len(rec)) < 0.5 * len(rec)
+
+
+def test_replay_folder_and_stream(recordings_dir, streams_dir):
+    with open_glove(f"replay:{recordings_dir}", realtime=False) as glove:
+        recs = list(glove.gestures())
+    assert len(recs) == 49 and glove.stats["gestures"] == 49
+    with open_glove(f"replay:{streams_dir / 'imu_data.csv'}", realtime=False) as glove:
+        gestures = list(glove.gestures())
+    assert glove.stats["lines"] == 2000 and glove.stats["garbled"] == 0
+    assert all(len(g) >= 10 for g in gestures)
+    start = time.monotonic()
+    with open_glove(f"replay:{recordings_dir}", realtime=True) as glove:
+        next(iter(glove.gestures()))
+    assert time.monotonic() - start > 0.8  # J_1 lasts about 1 s at the recorded rate
+    with pytest.raises(InputError):
+        open_glove("bluetooth:xx")
