@@ -24,13 +24,13 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from painter.commands import flight, fly, gesture, sitl
+    from painter.commands import flight, fly, gesture, paint, sitl
 
     from .commands import demo, desk, evaluate, station, video
 
     parser = _Parser(prog="dronelight", description="Drone light-painting as a rescue signal.")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=_Parser)
-    for module in (gesture, flight, fly, sitl, video, station, demo, evaluate, desk):
+    for module in (gesture, flight, fly, sitl, paint, video, station, demo, evaluate, desk):
         module.register(sub)
     return parser
 

@@ -1,0 +1,66 @@
+"""`dronelight paint`: glove gestures replayed from a folder, recognised, planned and flown one by one."""
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from painter.drones import FlightLog
+from painter.glove import load_folder, write_recording
+from painter.glovesim import synthetic_dataset, synthetic_non_gestures
+from reader.cli import main
+
+
+@pytest.fixture(scope="module")
+def session(tmp_path_factory):
+    """A small model trained on simulated users, and a replay folder of new simulated gestures + a non-gesture."""
+    from painter.gesture import train_rf
+
+    root = tmp_path_factory.mktemp("paint")
+    model = train_rf(synthetic_dataset("SOL", users=3, per_user=2, seed=1), n_estimators=40,
+                     negatives=synthetic_non_gestures(6, seed=2))
+    model_path = root / "gesture.skops"
+    model.save(model_path)
+    glove = root / "glove"
+    glove.mkdir()
+    for k, rec in enumerate(synthetic_dataset("SOL", users=1, per_user=1, seed=7)):
+        write_recording(glove / f"{rec.label}_{k + 1}.csv", rec)
+    write_recording(glove / "L_9.csv", synthetic_non_gestures(1, seed=9)[0])  # labelled by name only
+    return model_path, glove
+
+
+def test_paint_replay_recognises_each_gesture_and_flies_them_in_turn(session, tmp_path, capsys):
+    from painter.gesture import GestureModel
+
+    model_path, glove = session
+    logs = tmp_path / "logs"
+    rc = main(["paint", "--glove", f"replay:{glove}", "--backend", "sim", "--model", str(model_path),
+               "--log-dir", str(logs), "--json"])
+    captured = capsys.readouterr()
+    assert rc == 0
+    summary = json.loads(captured.out.strip().splitlines()[-1])
+    expected = [label for label, _ in GestureModel.load(model_path).predict(load_folder(glove))]
+    assert summary["gestures"] == len(expected) == 4
+    assert summary["recognised"] == expected  # in name order, '-' for a rejected one
+    assert summary["rejected"] == expected.count("-")
+    assert summary["flights"] == len(expected) - expected.count("-") == len(summary["flown"]) >= 1
+    flown = [label for label in expected if label != "-"]
+    files = sorted(logs.glob("*.json"))
+    assert [FlightLog.load(f).text for f in files] == flown
+    assert all(f["rms_error_m"] <= 0.05 and f["led_switches"] >= 2 for f in summary["flown"])
+    lines = [ln for ln in captured.err.splitlines() if ln.startswith("gesture ")]
+    assert len(lines) == len(expected)
+    for line, label in zip(lines, expected):
+        assert ("not a gesture" in line) == (label == "-")
+        if label != "-":
+            assert f": {label} (" in line and "RMS" in line
+
+
+def test_paint_bad_sources_are_one_line_errors(session, tmp_path, capsys):
+    model_path, _ = session
+    for spec in ("bogus:1", f"replay:{tmp_path / 'nothing'}", "udp:"):
+        rc = main(["paint", "--glove", spec, "--backend", "sim", "--model", str(model_path)])
+        err = capsys.readouterr().err.strip().splitlines()
+        assert rc == 2 and len(err) == 1 and ("glove" in err[0] or "nothing" in err[0]), (spec, err)
+    rc = main(["paint", "--glove", "replay:x", "--backend", "sim", "--uri", "udp://127.0.0.1:1"])
+    assert rc == 2
