@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import os
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import cv2
@@ -17,6 +16,7 @@ import numpy as np
 from painter.drones import FlightLog, flight_metrics
 from painter.drones.sim import SimDrone
 from painter.errors import InputError
+from painter.executor import Executor, TaskFailure
 from painter.gesture import REJECT
 from painter.glove import load_recording
 from painter.glovesim import random_user, simulate_gesture
@@ -160,26 +160,40 @@ def plan_trials(trials: int, letters: str, gestures: str, conditions: dict, nega
     return specs, negs
 
 
-def _run(fn, specs, workers: int, desc: str):
-    from tqdm import tqdm
-
-    if workers <= 1:
-        return [fn(s) for s in tqdm(specs, desc=desc, disable=len(specs) < 2, mininterval=2)]
-    import multiprocessing as mp
-
-    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
-        return list(tqdm(pool.map(fn, specs), total=len(specs), desc=desc, mininterval=2))
+def _run(executor, fn, specs, desc: str) -> tuple[list, list]:
+    """Results of the tasks that ran, in task order, and the failures (each with its index and seed)."""
+    out = executor.map(fn, specs, desc=desc)
+    return [r for r in out if not isinstance(r, TaskFailure)], [r for r in out if isinstance(r, TaskFailure)]
 
 
 def evaluate(trials: int = 20, letters: str = "ALL", gestures: str = "synthetic", conditions=None,
-             negatives: int = 0, workers: int = 1, seed: int = 0, keep_images: bool = False) -> dict:
-    """Run the trials and aggregate the figures of every stage."""
+             negatives: int = 0, workers: int = 1, seed: int = 0, keep_images: bool = False,
+             executor: str | Executor = "local", progress: bool = True) -> dict:
+    """Run the trials on `executor` (local, ray, ray://HOST:PORT, or an Executor) and aggregate the figures
+
+    of every stage. Trials that failed twice are left out of the figures and listed under `failures`.
+    """
     t0 = time.time()
     cond = conditions.to_json() if isinstance(conditions, Conditions) else (conditions or Conditions().to_json())
     Conditions.from_json(cond)  # validate before starting workers
     specs, negs = plan_trials(trials, letters, gestures, cond, negatives, seed, keep_images)
-    workers = max(1, min(workers, os.cpu_count() or 1, max(1, len(specs) + len(negs))))
-    results = _run(run_trial, specs, workers, "round trips") + _run(run_negative, negs, workers, "negatives")
+    own = not isinstance(executor, Executor)
+    if own:
+        if workers < 1:
+            raise InputError("--workers must be >= 1")
+        if executor == "local":  # no more processes than cores or tasks
+            workers = max(1, min(workers, os.cpu_count() or 1, len(specs) + len(negs)))
+        executor = Executor(executor, workers=workers, progress=progress)
+    try:
+        results, failed = _run(executor, run_trial, specs, "round trips")
+        neg_results, neg_failed = _run(executor, run_negative, negs, "negatives")
+        workers = executor.workers
+    finally:
+        if own:
+            executor.close()
+    results += neg_results
+    failures = [dict(f.to_json(), task="trial") for f in failed] + [dict(f.to_json(), task="negative")
+                                                                    for f in neg_failed]
     pos = [r for r in results if not r.get("negative")]
     neg = [r for r in results if r.get("negative")]
     painted = [r for r in pos if r["read"] is not None]
@@ -203,7 +217,8 @@ def evaluate(trials: int = 20, letters: str = "ALL", gestures: str = "synthetic"
         "expected_alarms": int(sum(match_rule(r["symbol"]) is not None for r in pos)),
         "per_symbol": {s: {"n": d["n"], "roundtrip_accuracy": round(d["ok"] / d["n"], 4)}
                        for s, d in sorted(per_symbol.items())},
-        "seed": seed, "workers": workers, "conditions": cond,
+        "seed": seed, "executor": executor.spec, "workers": workers, "conditions": cond,
+        "tasks_run": len(specs) + len(negs), "tasks_failed": len(failures), "failures": failures,
         "seconds": round(time.time() - t0, 2),
     }
     return {"summary": summary, "results": results}

@@ -8,6 +8,7 @@ from pathlib import Path
 
 from painter.commands import emit_json, info
 from painter.errors import InputError
+from painter.executor import SPEC_HELP, parse_spec
 
 
 def register(sub) -> None:
@@ -17,7 +18,9 @@ def register(sub) -> None:
     p.add_argument("--gestures", default="synthetic", help="'synthetic' (unseen simulated users) or a folder of recordings")
     p.add_argument("--conditions", type=Path, help="conditions JSON (see datasets/conditions/)")
     p.add_argument("--negatives", type=int, default=0, help="trials with distractors and no painting")
-    p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--workers", type=int, default=1,
+                   help="worker processes (local) or CPUs of the local Ray cluster (ray)")
+    p.add_argument("--executor", default="local", help=SPEC_HELP)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--report", type=Path, help="write a Markdown report with pictures here")
     p.add_argument("--json", action="store_true")
@@ -31,9 +34,10 @@ def cmd_evaluate(args) -> int:
 
     if args.workers < 1:
         raise InputError("--workers must be >= 1")
+    parse_spec(args.executor)  # refuse a bad --executor before loading anything
     cond = Conditions.load(args.conditions) if args.conditions else Conditions()
     res = evaluate(args.trials, args.letters, args.gestures, cond, args.negatives, args.workers, args.seed,
-                   keep_images=args.report is not None)
+                   keep_images=args.report is not None, executor=args.executor)
     s = res["summary"]
     if args.report:
         cmd = "dronelight " + shlex.join(sys.argv[1:])
@@ -45,5 +49,6 @@ def cmd_evaluate(args) -> int:
         emit_json(s)
     else:
         info(f"{s['trials']} trials: gesture {s['gesture_accuracy']}, read {s['read_accuracy']}, "
-             f"round trip {s['roundtrip_accuracy']}; {s['false_alarms']} false alarms in {s['negative_trials']}")
+             f"round trip {s['roundtrip_accuracy']}; {s['false_alarms']} false alarms in {s['negative_trials']}; "
+             f"{s['tasks_run']} tasks ran, {s['tasks_failed']} failed")
     return 0
