@@ -2,9 +2,9 @@
 
 - CSV: one setpoint per row, `t,x,y,z,r,g,b` (the plan's own 100 Hz samples).
 - Crazyflie: the pieces cflib's trajectory memory takes (`Poly4D`: a duration and 8 coefficients per axis
-  x, y, z, yaw, lowest power first, time from the start of the piece), fitted as 7th-order Hermite pieces
-  (position, velocity, acceleration and jerk matched at every knot, so the flown path is C3), plus the LED
-  switch times the high-level commander cannot carry.
+  x, y, z, yaw, lowest power first, time from the start of the piece): 7th-order pieces, each as long as a
+  least-squares fit allows, with position, velocity and acceleration matched at every knot (the flown path
+  is C2), plus the LED switch times the high-level commander cannot carry.
 - QGroundControl `.plan`: take-off, waypoints (the path thinned to a tolerance), the LED as DO_SET_RELAY or
   DO_SET_SERVO commands, landing; local metres turned into latitude/longitude around a home position
   (x east, y north, z up relative to home, as in the world frame with the camera facing north).
@@ -82,6 +82,22 @@ def _hermite7(T: float, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return c
 
 
+def _fit7(T: float, tau: np.ndarray, x: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Coefficients (8, 3), lowest power first, of the 7th-order polynomial on [0, T] with position, velocity
+    and acceleration `a` (3,3) at 0 and `b` (3,3) at T that is closest (least squares) to samples `x` at `tau`."""
+    def rows(tt, k):
+        return np.array([[math.factorial(n) / math.factorial(n - k) * tt ** (n - k) if n >= k else 0.0
+                          for n in range(8)]])
+    C = np.vstack([rows(0.0, k) for k in range(3)] + [rows(T, k) for k in range(3)])
+    f = np.vstack([a, b])
+    M = np.vander(tau, 8, increasing=True)
+    # KKT system of min |M c - x|^2 subject to C c = f
+    K = np.block([[2 * M.T @ M, C.T], [C, np.zeros((6, 6))]])
+    rhs = np.vstack([2 * M.T @ x, f])
+    sol = np.linalg.lstsq(K, rhs, rcond=None)[0]
+    return sol[:8]
+
+
 def polyval(coeffs, t, deriv: int = 0):
     """Evaluate a lowest-power-first polynomial (or its `deriv`-th derivative) at times `t`."""
     c = np.polynomial.polynomial.polyder(np.asarray(coeffs, float), deriv) if deriv else np.asarray(coeffs, float)
@@ -91,36 +107,54 @@ def polyval(coeffs, t, deriv: int = 0):
 def crazyflie_pieces(plan: FlightPlan, tol_m: float = 0.002, max_piece_s: float = 2.0) -> list[tuple]:
     """The plan as Crazyflie `Poly4D` pieces: [(duration, cx[8], cy[8], cz[8], cyaw[8])], in flight order.
 
-    Knots sit at the plan's rest points (stroke ends, corners, LED switches) and wherever a piece would
-    stray more than `tol_m` from the plan's samples or its acceleration by 1% of a_max; yaw stays 0.
+    Knots sit at the plan's rest points (stroke ends, corners, where the LED switches) and wherever a piece would
+    stray more than `tol_m` from the plan's samples or its acceleration by 3% of a_max (the planner keeps a
+    2% margin below a_max for this); yaw stays 0.
     """
     d = _derivatives(plan)
     t = plan.t
     speed = np.linalg.norm(d[1], axis=1)
     still = speed < 1e-3
-    # knots: starts and ends of the stillness runs, the LED switches, the ends of the plan
-    switch = np.nonzero(np.any(np.diff(plan.rgb, axis=0) != 0, axis=1))[0] + 1
-    edges = np.nonzero(np.diff(still.astype(int)) != 0)[0]
-    knots = sorted(set([0, len(t) - 1, *switch.tolist(), *edges.tolist(), *(edges + 1).tolist()]))
-    pieces = []
-    stack = [(i, j) for i, j in zip(knots, knots[1:]) if j > i][::-1]
-    while stack:
-        i, j = stack.pop()
+    # knots: the first and last samples of every stillness run, and the ends of the plan
+    change = np.diff(still.astype(int))
+    stops, starts = np.nonzero(change > 0)[0] + 1, np.nonzero(change < 0)[0]  # first and last still samples
+    knots = sorted(set([0, len(t) - 1, *stops.tolist(), *starts.tolist()]))  # the LED switches at rest, too
+    a_tol = 0.03 * plan.limits["a_max"]
+
+    def fit(i, j):
         T = float(t[j] - t[i])
-        if still[i:j + 1].all():  # a hold: one constant piece
-            c = np.zeros((8, 3))
-            c[0] = plan.xyz[i]
-            pieces.append((T, c))
-            continue
-        c = _hermite7(T, d[:, i], d[:, j])
         tau = t[i:j + 1] - t[i]
-        err = np.linalg.norm(polyval_cols(c, tau) - plan.xyz[i:j + 1], axis=1).max()
-        acc_err = np.linalg.norm(polyval_cols(c, tau, 2) - d[2, i:j + 1], axis=1).max()
-        if (err > tol_m or acc_err > 0.03 * plan.limits["a_max"] or T > max_piece_s) and j - i >= 4:
-            m = (i + j) // 2
-            stack.extend([(m, j), (i, m)])
+        c = _fit7(T, tau, plan.xyz[i:j + 1], d[:3, i], d[:3, j])
+        ok = (np.linalg.norm(polyval_cols(c, tau) - plan.xyz[i:j + 1], axis=1).max() <= tol_m
+              and np.linalg.norm(polyval_cols(c, tau, 2) - d[2, i:j + 1], axis=1).max() <= a_tol and T <= max_piece_s)
+        return ok, T, c
+
+    pieces = []
+    for a, b in zip(knots, knots[1:]):
+        if b <= a:
             continue
-        pieces.append((T, c))
+        if still[a:b + 1].all():  # a hold: one constant piece
+            c = np.zeros((8, 3))
+            c[0] = plan.xyz[a]
+            pieces.append((float(t[b] - t[a]), c))
+            continue
+        i = a
+        while i < b:  # the longest piece from i that fits, by bisection on its end
+            ok, T, c = fit(i, b)
+            if not ok:
+                lo, hi, best = i + 1, b - 1, None
+                while lo <= hi:
+                    m = (lo + hi) // 2
+                    ok_m, T_m, c_m = fit(i, m)
+                    if ok_m:
+                        best, lo = (m, T_m, c_m), m + 1
+                    else:
+                        hi = m - 1
+                m, T, c = best if best else (min(i + 4, b), *fit(i, min(i + 4, b))[1:])
+            else:
+                m = b
+            pieces.append((T, c))
+            i = m
     return [(T, c[:, 0].tolist(), c[:, 1].tolist(), c[:, 2].tolist(), [0.0] * 8) for T, c in pieces]
 
 
