@@ -10,6 +10,8 @@ where lights are. That keeps rendering far faster than real time.
 from __future__ import annotations
 
 import os
+import shutil
+import subprocess
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -288,11 +290,60 @@ def render_frames(log: FlightLog, cam: Camera | None = None, *, scene: str = "ni
         yield frame
 
 
-def write_video(frames, path, fps: float, size: tuple[int, int] | None = None) -> int:
-    """Write frames to an MPEG-4 file ('mp4v'; 'MJPG' for .avi) atomically; returns the frame count.
+CODECS = ("mp4v", "h264")
 
-    Nothing is left at `path` unless every frame was written (a temporary file is renamed at the end).
+
+class _Ffmpeg:
+    """An H.264 writer through the ffmpeg command: fragmented MP4 (a keyframe and a fragment every second),
+    so a recording cut short (power loss, full disk) still plays up to the last fragment."""
+
+    def __init__(self, path: Path, fps: float, size: tuple[int, int]):
+        exe = shutil.which("ffmpeg")
+        if exe is None:
+            raise InputError(f"{path}: codec h264 needs the ffmpeg command (apt install ffmpeg)")
+        if size[0] % 2 or size[1] % 2:
+            raise InputError(f"{path}: H.264 needs an even width and height, got {size[0]}x{size[1]}")
+        gop = str(max(1, int(round(fps))))
+        self.proc = subprocess.Popen(
+            [exe, "-hide_banner", "-loglevel", "error", "-y", "-f", "rawvideo", "-pix_fmt", "bgr24",
+             "-s", f"{size[0]}x{size[1]}", "-r", f"{fps}", "-i", "-", "-c:v", "libx264", "-preset", "superfast",
+             "-crf", "20", "-pix_fmt", "yuv420p", "-g", gop, "-movflags", "+frag_keyframe+empty_moov+default_base_moof",
+             "-f", "mp4", str(path)], stdin=subprocess.PIPE, stderr=subprocess.PIPE)
+        self.path = path
+
+    def write(self, frame: np.ndarray) -> None:
+        try:
+            self.proc.stdin.write(np.ascontiguousarray(frame).data)
+        except BrokenPipeError:
+            self.release()
+            raise InputError(f"{self.path}: ffmpeg stopped: {self._error()}") from None
+
+    def _error(self) -> str:
+        err = self.proc.stderr.read().decode(errors="replace").strip().splitlines() if self.proc.stderr else []
+        return err[-1] if err else f"exit code {self.proc.returncode}"
+
+    def release(self, ok: bool = False) -> None:
+        if self.proc.poll() is None:
+            try:
+                self.proc.stdin.close()
+            except BrokenPipeError:
+                pass
+            if not ok:
+                self.proc.kill()
+            self.proc.wait()
+        if ok and self.proc.returncode != 0:
+            raise InputError(f"{self.path}: ffmpeg failed: {self._error()}")
+
+
+def write_video(frames, path, fps: float, size: tuple[int, int] | None = None, codec: str = "mp4v") -> int:
+    """Write frames to a video file atomically; returns the frame count.
+
+    codec: 'mp4v' (MPEG-4 part 2 through OpenCV; MJPEG for .avi) or 'h264' (fragmented MP4 through the
+    ffmpeg command, readable up to the cut if the file is truncated). Nothing is left at `path` unless
+    every frame was written (a temporary file is renamed at the end).
     """
+    if codec not in CODECS:
+        raise InputError(f"video codec must be one of {', '.join(CODECS)}, got {codec!r}")
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     suffix = path.suffix.lower() or ".mp4"
@@ -304,18 +355,21 @@ def write_video(frames, path, fps: float, size: tuple[int, int] | None = None) -
         for f in frames:
             if writer is None:
                 h, w = f.shape[:2]
-                writer = cv2.VideoWriter(str(tmp), fourcc, fps, (w, h))
-                if not writer.isOpened():
-                    raise InputError(f"{path}: OpenCV cannot write a {suffix} video here")
                 size = (w, h)
+                if codec == "h264":
+                    writer = _Ffmpeg(tmp, fps, size)
+                else:
+                    writer = cv2.VideoWriter(str(tmp), fourcc, fps, (w, h))
+                    if not writer.isOpened():
+                        raise InputError(f"{path}: OpenCV cannot write a {suffix} video here")
             elif (f.shape[1], f.shape[0]) != size:
                 raise InputError(f"{path}: frame {n} is {f.shape[1]}x{f.shape[0]}, the video is {size[0]}x{size[1]}")
             writer.write(f)
             n += 1
         if writer is None:
             raise InputError(f"{path}: no frames to write")
-        writer.release()
-        writer = None
+        w_, writer = writer, None
+        w_.release(ok=True) if codec == "h264" else w_.release()
         os.replace(tmp, path)
     finally:
         if writer is not None:

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 
 import cv2
 import numpy as np
@@ -172,6 +173,17 @@ def test_truncated_videos_give_an_error_or_the_frames_that_could_be_read(tmp_pat
     got = read_all(tmp_path / "cut.avi")
     assert got is not None and 0 < len(got) < n  # MJPEG frames before the cut are still there
     assert all(f.shape == (240, 320, 3) for f in got)
+
+
+@pytest.mark.skipif(shutil.which("ffmpeg") is None, reason="the h264 writer needs the ffmpeg command")
+def test_a_truncated_h264_recording_still_plays_up_to_the_cut(tmp_path, video):
+    path = tmp_path / "x264.mp4"
+    n = write_video((f for _, f in video_frames(video, end_s=4.0)), path, 30, codec="h264")
+    assert len(read_all(path)) == n == 121
+    raw = path.read_bytes()
+    (tmp_path / "cut.mp4").write_bytes(raw[: len(raw) // 2])
+    got = read_all(tmp_path / "cut.mp4")
+    assert got is not None and 20 < len(got) < n  # whole one-second fragments before the cut
 
 
 def test_garbage_or_damaged_videos_never_crash(tmp_path, video):

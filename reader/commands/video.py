@@ -25,6 +25,8 @@ def register(sub) -> None:
     p.add_argument("--fps", type=float, help="override the camera's frame rate")
     p.add_argument("--noise", type=float, default=2.5, help="sensor read noise (8-bit units at gain 1)")
     p.add_argument("--gain", type=float, default=1.0, help="sensor gain (brightens signal and noise)")
+    p.add_argument("--codec", default="mp4v", choices=["mp4v", "h264"],
+                   help="mp4v: MPEG-4 through OpenCV; h264: fragmented MP4 through ffmpeg (survives truncation)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_render)
@@ -68,10 +70,10 @@ def cmd_render(args) -> int:
                            noise=args.noise, gain=args.gain)
     bar = tqdm(frames, total=total, desc="render", unit="frame", disable=total < 300 or not sys.stderr.isatty(),
                mininterval=1)
-    n = write_video(bar, args.out, cam.fps)
+    n = write_video(bar, args.out, cam.fps, codec=args.codec)
     sec = time.perf_counter() - t0
     res = {"out": str(args.out), "frames": n, "width": cam.width, "height": cam.height, "fps": cam.fps,
-           "scene": args.scene, "distractors": args.distractors, "seconds": round(sec, 2)}
+           "scene": args.scene, "distractors": args.distractors, "codec": args.codec, "seconds": round(sec, 2)}
     emit_json(res) if args.json else info(f"{n} frames ({cam.width}x{cam.height}, {args.scene}) -> {args.out}")
     return 0
 
