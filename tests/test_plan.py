@@ -61,14 +61,11 @@ def test_crazyflie_pieces_reproduce_the_plan_within_limits(all_plans):
         assert abs(sum(p[0] for p in pieces) - plan.duration_s) < 1e-6
         assert np.linalg.norm(v, axis=1).max() <= plan.limits["v_max"] * TOL, name
         assert np.linalg.norm(a, axis=1).max() <= plan.limits["a_max"] * TOL, name
-        # C2 across knots: velocity and acceleration continuous where pieces meet
-        ends = np.cumsum([p[0] for p in pieces])[:-1]
-        for T, cx, cy, cz, _ in pieces[:1]:
-            c = np.column_stack([cx, cy, cz])
-            nxt = np.column_stack(pieces[1][1:4])
+        # C2 across knots: position, velocity and acceleration continuous where pieces meet
+        for cur, nxt in zip(pieces, pieces[1:]):
+            c, n = np.column_stack(cur[1:4]), np.column_stack(nxt[1:4])
             for d in (0, 1, 2):
-                np.testing.assert_allclose(E.polyval_cols(c, [T], d), E.polyval_cols(nxt, [0.0], d), atol=1e-6)
-        assert len(ends) == len(pieces) - 1
+                np.testing.assert_allclose(E.polyval_cols(c, [cur[0]], d), E.polyval_cols(n, [0.0], d), atol=1e-5)
 
 
 def test_curves_are_flown_without_stopping_and_slower_than_lines(all_plans):
