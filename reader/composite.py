@@ -54,6 +54,7 @@ class Compositor:
         self.gap_width, self.threshold = gap_width, threshold
         self.block_frames = max(1, int(round(window_s * fps / blocks))) if window_s else None
         self.ring: deque = deque(maxlen=blocks)
+        self._ring_total = None  # max (or sum) of the completed blocks, refreshed once per block
         self.acc = None  # the running image (or the current block's, with a window)
         self.count = 0  # frames in acc (mean)
         self.n = 0
@@ -161,25 +162,28 @@ class Compositor:
     def _close_block(self) -> None:
         old = self.ring[0] if len(self.ring) == self.ring.maxlen else None
         self.ring.append(self.acc)
+        total = self._ring_total if self._ring_total is not None else np.empty_like(self.acc)
+        total[:] = self.ring[0]
+        for b in list(self.ring)[1:]:
+            (cv2.add if self.mode == "mean" else cv2.max)(total, b, dst=total)
+        self._ring_total = total
         self.acc = old if old is not None else np.empty_like(self.acc)
         self.acc[:] = 0
         self.count = 0
 
     # --- the picture ----------------------------------------------------------------------------
     def result(self) -> np.ndarray:
-        """The long exposure so far (of the last `window_s` seconds with a window), HxWx3 uint8."""
+        """The long exposure so far (of the last `window_s` seconds with a window), HxWx3 uint8.
+
+        One full-frame operation, whatever the window: the completed blocks are combined once per block.
+        """
         if self.n == 0:
             raise InputError("no frames to composite")
         if self.mode == "mean":
-            total, count = self.acc.copy(), self.count
-            for b in self.ring:
-                cv2.add(total, b, dst=total)
-            count += len(self.ring) * (self.block_frames or 0)
+            total = self.acc if self._ring_total is None else cv2.add(self.acc, self._ring_total)
+            count = self.count + len(self.ring) * (self.block_frames or 0)
             return cv2.convertScaleAbs(total, alpha=1.0 / max(count, 1))
-        out = self.acc.copy()
-        for b in self.ring:
-            cv2.max(out, b, dst=out)
-        return out
+        return self.acc.copy() if self._ring_total is None else cv2.max(self.acc, self._ring_total)
 
 
 def open_video(source) -> cv2.VideoCapture:

@@ -236,3 +236,17 @@ def test_cli_bad_video_is_one_line_and_exit_2(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "junk.mp4" in err
     assert not (tmp_path / "c.png").exists()
+
+
+@pytest.mark.parametrize("mode", ["lighten", "mean"])
+def test_sliding_window_equals_the_brute_force_composite_of_its_frames(mode):
+    rng = np.random.default_rng(1)
+    frames = [rng.integers(0, 256, (6, 8, 3), dtype=np.uint8) for _ in range(23)]
+    comp = Compositor(mode, window_s=1.0, fps=10, blocks=5)  # blocks of 2 frames
+    for i, f in enumerate(frames, 1):
+        comp.add(f)
+        k = comp.count + len(comp.ring) * comp.block_frames  # frames the window holds now
+        assert 10 <= k <= 12 or k == i
+        last = np.stack(frames[i - k:i]).astype(np.float64)
+        want = last.max(axis=0) if mode == "lighten" else last.mean(axis=0)
+        assert np.abs(comp.result().astype(np.float64) - want).max() <= (0 if mode == "lighten" else 0.51)
