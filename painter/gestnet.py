@@ -15,6 +15,7 @@ from torch import nn
 RAW_LEN = 96
 SEQ_LEN = 64
 CHANNELS = 8
+USE_DURATION = True  # feed log duration to the network
 
 
 def raw_sequences(recs) -> tuple[np.ndarray, np.ndarray]:
@@ -45,7 +46,7 @@ def network_input(raw: torch.Tensor, dur: torch.Tensor, start=None, end=None) ->
     mean = x.mean(dim=2, keepdim=True)
     motion = x - mean
     rms = motion.pow(2).mean(dim=(1, 2), keepdim=True).sqrt().clamp_min(1e-3)
-    d = (dur * (end - start)).clamp_min(0.05)
+    d = (dur * (end - start)).clamp_min(0.05) if USE_DURATION else torch.ones(b)
     const = torch.cat([mean, rms.log().expand(-1, 1, 1), d.log().view(b, 1, 1)], dim=1).expand(-1, -1, SEQ_LEN)
     return torch.cat([motion / rms, const], dim=1)
 

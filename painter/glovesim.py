@@ -34,6 +34,8 @@ FINE_HZ = 250.0
 #: Lower-case forms never used: they are another symbol's form (l = I = 1, i = I with a dot).
 _NO_LOWER = {"L", "I"}
 NON_GESTURES = ("shake", "random", "half", "still")
+#: How the DroneLight glove's board sits on the back of the hand: x to the wrist, y to the right, z up.
+BOARD_YAW_DEG = 180.0
 
 
 @dataclass(frozen=True)
@@ -60,6 +62,7 @@ class GloveUser:
     wobble_deg: float        # slow attitude wobble
     tremor_g: float          # physiological tremor, acceleration amplitude (8-12 Hz)
     pause_s: float           # pause between strokes
+    blend: float             # how much one movement overlaps the next (0: stops at every corner)
     bias_g: tuple            # accelerometer zero-g offset per axis
     scale: tuple             # accelerometer sensitivity error per axis
     noise_g: float           # white noise (sensor + glove vibration)
@@ -78,10 +81,10 @@ def random_user(rng: np.random.Generator) -> GloveUser:
         slant_deg=float(rng.normal(0, 8)), aspect=float(u(0.75, 1.3)), lower_p=float(u(0, 0.3)),
         variant_p=float(u(0, 0.5)), style_seed=int(rng.integers(1 << 30)),
         plane_tilt_deg=float(rng.normal(0, 10)), pitch_deg=float(u(-50, 40)), roll_deg=float(rng.normal(0, 15)),
-        yaw_deg=float(rng.normal(0, 15)), mount_rpy_deg=tuple(float(x) for x in rng.normal(0, [8, 8, 10]) + [0, 0, 180]),
+        yaw_deg=float(rng.normal(0, 15)), mount_rpy_deg=tuple(float(x) for x in rng.normal(0, [8, 8, 10]) + [0, 0, BOARD_YAW_DEG]),
         wrist_pitch_rad_m=float(u(0.0, 2.0)), wrist_roll_rad_m=float(u(-1.0, 1.0)),
         wrist_yaw_rad_m=float(u(0.0, 1.5)), wobble_deg=float(u(0, 8)), tremor_g=float(u(0.002, 0.02)),
-        pause_s=float(u(0.0, 0.12)), approach_m=float(u(0, 0.15)), bias_g=tuple(float(x) for x in rng.normal(0, [0.03, 0.03, 0.05])),
+        pause_s=float(u(0.0, 0.12)), blend=float(u(0.0, 0.6)), approach_m=float(u(0, 0.15)), bias_g=tuple(float(x) for x in rng.normal(0, [0.03, 0.03, 0.05])),
         scale=tuple(float(x) for x in rng.normal(1, 0.02, 3)), noise_g=float(u(0.003, 0.02)),
         rate_hz=float(u(46, 55)),
     )
@@ -101,15 +104,19 @@ def letterform(symbol: str, user: GloveUser, rng: np.random.Generator) -> list[n
     lower = len(name) == 1 and name.isalpha() and name not in _NO_LOWER and style.random() < user.lower_p
     strokes = G._order_strokes(G._hershey_glyph(name.lower(), G.DEFAULT_FONT)) if lower else list(G.glyph(name).strokes)
     strokes = [s.copy() for s in strokes]
-    variant = style.random() < user.variant_p
-    if rng.random() < 0.1:  # even a consistent writer sometimes draws it the other way
-        variant = not variant
-    if variant:
-        k = int(style.integers(len(strokes)))
-        if len(strokes) > 1 and style.random() < 0.5:
-            strokes.insert(0, strokes.pop(k))          # another stroke first
-        else:
-            strokes[k] = strokes[k][::-1].copy()        # a stroke drawn the other way round
+    flip = rng.random() < 0.1  # even a consistent writer sometimes draws it another way
+    out = []
+    for s in strokes:
+        if np.linalg.norm(s[0] - s[-1]) < 0.05 and len(s) > 4 and (style.random() < user.variant_p) != flip:
+            k = int(style.integers(1, len(s) - 1))  # a closed loop started elsewhere (O from the bottom)
+            s = np.vstack([s[k:], s[1:k + 1]])
+        if (style.random() < user.variant_p) != flip:
+            s = s[::-1].copy()                       # a stroke drawn the other way round
+        out.append(s)
+    strokes = out
+    if len(strokes) > 1 and (style.random() < 0.5 * user.variant_p) != flip:
+        k = int(style.integers(1, len(strokes)))
+        strokes.insert(0, strokes.pop(k))            # another stroke first
     strokes = _unit_height(strokes)
     shear = np.tan(np.radians(user.slant_deg))
     return [np.column_stack([(s[:, 0] + shear * s[:, 1]) * user.aspect, s[:, 1]]) for s in strokes]
@@ -174,12 +181,29 @@ def _move(piece: np.ndarray, duration: float, rate: float) -> np.ndarray:
     return _min_jerk(piece, duration, rate) if chord > 0.97 * length else _power_law(piece, duration, rate)
 
 
+def _superpose(moves, blend: float, rate: float) -> np.ndarray:
+    """Join movements as overlapping submovements (Flash & Henis): the next one starts before the last ends
+    (by `blend` of its duration), so a fluent writer does not stop at every corner."""
+    starts, t = [], 0.0
+    for traj, pause in moves:
+        starts.append(int(round(t * rate)))
+        dur = len(traj) / rate
+        t += dur * (1 - blend) + (pause if blend < 0.2 else 0.0)
+    n = max(s + len(m) for s, (m, _) in zip(starts, moves))
+    xyz = np.repeat(moves[0][0][:1], n, axis=0)
+    for s0, (traj, _) in zip(starts, moves):
+        disp = traj - traj[0]
+        xyz[s0:s0 + len(traj)] += disp
+        xyz[s0 + len(traj):] += disp[-1]
+    return xyz
+
+
 def hand_trajectory(strokes: list[np.ndarray], user: GloveUser, rng: np.random.Generator,
                     rate: float = FINE_HZ) -> np.ndarray:
     """The hand's path (N,3) in metres, world frame x right, y forward, z up, sampled at `rate`."""
     size = user.size_m * rng.uniform(0.9, 1.1)
     speed = user.speed_mps * rng.uniform(0.85, 1.15)
-    out, prev = [], None
+    moves, prev = [], None  # (trajectory from rest to rest, pause after it)
     if rng.random() < 0.5 and user.approach_m > 0.01:  # clasped before reaching the first point
         first = np.array([strokes[0][0, 0] * size, 0, strokes[0][0, 1] * size])
         d = rng.normal(0, 1, 3) * [1, 0.3, 1] + [0, 0, -1]
@@ -192,14 +216,12 @@ def hand_trajectory(strokes: list[np.ndarray], user: GloveUser, rng: np.random.G
             mid = (prev + p3[0]) / 2 + [0, -rng.uniform(0.0, 0.04), 0]
             hop = _resample_polyline(np.vstack([prev, mid, p3[0]]), 0.01)
             d = np.linalg.norm(p3[0] - prev)
-            out.append(_min_jerk(hop, user.t_min_s + d / (1.3 * speed), rate))
-            out.append(np.repeat(p3[:1], int(user.pause_s * rng.uniform(0.5, 1.5) * rate), axis=0))
+            moves.append((_min_jerk(hop, user.t_min_s + d / (1.3 * speed), rate), user.pause_s * rng.uniform(0, 1.5)))
         for piece in _split_at_corners(p3):
             length = np.linalg.norm(np.diff(piece, axis=0), axis=1).sum()
-            out.append(_move(piece, user.t_min_s + length / speed, rate))
-            out.append(np.repeat(piece[-1:], int(rng.uniform(0.0, 0.04) * rate), axis=0))
+            moves.append((_move(piece, user.t_min_s + length / speed, rate), rng.uniform(0.0, 0.03)))
         prev = p3[-1]
-    xyz = np.vstack(out)
+    xyz = _superpose(moves, user.blend * rng.uniform(0.7, 1.3), rate)
     xyz = gaussian_filter1d(xyz, 0.02 * rate, axis=0, mode="nearest")  # the arm is a low-pass
     t = np.arange(len(xyz)) / rate
     f_tremor = rng.uniform(8, 12)

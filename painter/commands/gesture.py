@@ -53,7 +53,7 @@ def register(sub) -> None:
     p.add_argument("--synthetic-users", type=int, default=0, help="simulated users to add")
     p.add_argument("--per-user", type=int, default=2, help="recordings per symbol per simulated user")
     p.add_argument("--negatives", type=int, default=None,
-                   help="simulated non-gestures (default: 3 per symbol per simulated user, at least 100)")
+                   help="simulated non-gestures (default: a quarter of the simulated gestures, at least 100)")
     p.add_argument("--letters", default="SKOLJ", help="symbols: letters/digits, or ALL")
     p.add_argument("--model", default="rf", choices=["rf", "strong"])
     p.add_argument("--epochs", type=int, default=20, help="strong model: training epochs")
@@ -180,7 +180,7 @@ def cmd_train(args) -> int:
     recs += synthetic_dataset(letters, args.synthetic_users, args.per_user, seed=args.seed)
     if len({r.label for r in recs}) < 2:
         raise InputError("need recordings of at least two symbols: give --data and/or --synthetic-users")
-    n_neg = args.negatives if args.negatives is not None else max(100, 3 * len(letters) * args.synthetic_users)
+    n_neg = args.negatives if args.negatives is not None else max(100, args.per_user * len(letters) * args.synthetic_users // 4)
     negatives = synthetic_non_gestures(n_neg, seed=args.seed + 7919, symbols=letters)
     card = {"data": {"folders": [str(d) for d in args.data], "synthetic_users": args.synthetic_users,
                      "per_user": args.per_user, "negatives": n_neg,

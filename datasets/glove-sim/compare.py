@@ -1,0 +1,94 @@
+"""Compare the glove simulator with the paper's real recordings, by distributions only.
+
+    .venv/bin/python datasets/glove-sim/compare.py [--users 60] [--seed 0]
+
+Writes `comparison.png` and `comparison.json` beside this file: gesture lengths, per-axis means and
+spreads, and the mean amplitude spectrum of the motion, real (all shared recordings) against simulated users
+drawing the same letters. Nothing of a real file goes into the simulator.
+"""
+import argparse
+import io
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE.parent.parent))
+
+from painter.fileio import atomic_write_bytes, write_json  # noqa: E402
+from painter.glove import load_folder  # noqa: E402
+from painter.glovesim import synthetic_dataset  # noqa: E402
+
+REAL = HERE.parent.parent.parent / "shared" / "data" / "dronelight-glove" / "recordings"
+
+
+def spectrum(recs, n_fft=64):
+    """Mean amplitude spectrum (per axis) of the gesture with its mean removed, in g per bin, at 50 Hz."""
+    out = []
+    for r in recs:
+        a = r.accel - r.accel.mean(axis=0)
+        a = np.pad(a, ((0, max(0, n_fft - len(a))), (0, 0)))[:n_fft] if len(a) < n_fft else a[:n_fft]
+        out.append(np.abs(np.fft.rfft(a * np.hanning(n_fft)[:, None], axis=0)))
+    return np.fft.rfftfreq(n_fft, 1 / 50.0), np.mean(out, axis=0)
+
+
+def summary(recs):
+    lens = np.array([len(r) for r in recs])
+    means = np.array([r.accel.mean(axis=0) for r in recs])
+    spreads = np.array([r.accel.std(axis=0) for r in recs])
+    return {"n": len(recs), "length_mean": float(lens.mean()), "length_std": float(lens.std()),
+            "length_p5_p95": [float(x) for x in np.percentile(lens, [5, 95])],
+            "axis_mean": means.mean(axis=0).round(3).tolist(), "axis_mean_spread": means.std(axis=0).round(3).tolist(),
+            "axis_std": spreads.mean(axis=0).round(3).tolist(),
+            "clipped_fraction": float(np.mean([np.mean(np.abs(r.accel) >= 1.9999) for r in recs]))}
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--users", type=int, default=60)
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args()
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    real = load_folder(REAL)
+    sim = synthetic_dataset(sorted({r.label for r in real}), args.users, 1, seed=args.seed)
+    fig, ax = plt.subplots(2, 4, figsize=(16, 7))
+    ax = ax.ravel()
+    bins = np.arange(0, 260, 8)
+    ax[0].hist([len(r) for r in real], bins, density=True, alpha=0.6, label="real")
+    ax[0].hist([len(r) for r in sim], bins, density=True, alpha=0.6, label="simulated")
+    ax[0].set_title("gesture length (samples at ~50 Hz)")
+    ax[0].legend()
+    for k, name in enumerate("xyz"):
+        ax[1 + k].hist([r.accel[:, k].mean() for r in real], np.linspace(-1.2, 1.2, 40), density=True, alpha=0.6)
+        ax[1 + k].hist([r.accel[:, k].mean() for r in sim], np.linspace(-1.2, 1.2, 40), density=True, alpha=0.6)
+        ax[1 + k].set_title(f"mean of axis {name} (g): where gravity sits")
+        ax[4 + k].hist([r.accel[:, k].std() for r in real], np.linspace(0, 1.2, 40), density=True, alpha=0.6)
+        ax[4 + k].hist([r.accel[:, k].std() for r in sim], np.linspace(0, 1.2, 40), density=True, alpha=0.6)
+        ax[4 + k].set_title(f"spread of axis {name} (g): the motion")
+    f, sr = spectrum(real)
+    _, ss = spectrum(sim)
+    ax[7].semilogy(f, sr.mean(axis=1), label="real")
+    ax[7].semilogy(f, ss.mean(axis=1), label="simulated")
+    ax[7].set_xlabel("Hz")
+    ax[7].set_title("mean amplitude spectrum of the motion")
+    ax[7].legend()
+    fig.suptitle(f"glove simulator ({args.users} users, seed {args.seed}) vs. the paper's {len(real)} real recordings")
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=80)
+    atomic_write_bytes(HERE / "comparison.png", buf.getvalue())
+    band = lambda s, lo, hi: float(s[(f >= lo) & (f < hi)].mean())  # noqa: E731
+    res = {"real": summary(real), "simulated": summary(sim), "users": args.users, "seed": args.seed,
+           "spectrum_share_above_5hz": {"real": band(sr.mean(1), 5, 26) / band(sr.mean(1), 0, 26),
+                                        "simulated": band(ss.mean(1), 5, 26) / band(ss.mean(1), 0, 26)}}
+    write_json(HERE / "comparison.json", res)
+    print(json.dumps(res))
+
+
+if __name__ == "__main__":
+    main()
