@@ -290,6 +290,31 @@ def render_frames(log: FlightLog, cam: Camera | None = None, *, scene: str = "ni
         yield frame
 
 
+def random_conditions(rng: np.random.Generator, *, width: int = 1280, height: int = 720,
+                      min_letter_px: float = 60.0) -> tuple[Camera, dict]:
+    """A random camera (distance, angle, field of view, lens, frame rate, shutter) aimed at a letter painted
+    around (0, 0, 1.5), and random render options (scene, distractors, sensor, LED, codec), for evaluating
+    on conditions nothing was tuned on. The camera keeps a 1 m letter at least `min_letter_px` tall."""
+    dist = rng.uniform(4.0, 14.0)
+    az = np.radians(rng.uniform(-35, 35))
+    cam_z = rng.uniform(0.3, 3.0)
+    look = (rng.normal(0, 0.15), 0.0, 1.5 + rng.normal(0, 0.15))
+    f_min = min_letter_px * dist  # pixels of focal length for a 1 m letter at `dist`
+    hfov_max = np.degrees(2 * np.arctan(width / 2 / f_min))
+    fps = float(rng.choice([25.0, 30.0, 60.0]))
+    cam = Camera(width=width, height=height, hfov_deg=float(np.clip(rng.uniform(30, 80), 10, max(hfov_max, 10))),
+                 distortion=(rng.uniform(-0.25, 0.05), rng.uniform(0.0, 0.05), rng.normal(0, 0.002),
+                             rng.normal(0, 0.002)),
+                 position=(dist * np.sin(az), -dist * np.cos(az), cam_z), look_at=look, fps=fps,
+                 shutter_s=rng.uniform(0.3, 1.0) / fps)
+    options = dict(scene=str(rng.choice(SCENES)), distractors=int(rng.integers(0, 5)),
+                   noise=rng.uniform(1.0, 5.0), gain=rng.uniform(0.7, 3.0), shot=rng.uniform(0.2, 0.8),
+                   hot_pixels=rng.uniform(0, 100), led=rng.uniform(300, 3000), moon=bool(rng.random() < 0.5),
+                   stars=rng.uniform(0.3, 1.5), codec_quality=int(rng.integers(50, 96)),
+                   seed=int(rng.integers(2**31)))
+    return cam, options
+
+
 CODECS = ("mp4v", "h264")
 
 

@@ -178,3 +178,21 @@ def test_write_video_leaves_nothing_when_the_frames_fail(tmp_path):
         write_video(iter([np.zeros((240, 320, 3), np.uint8), np.zeros((100, 100, 3), np.uint8)]),
                     tmp_path / "x.mp4", 30)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_random_conditions_are_valid_cameras_that_see_the_letter():
+    from reader.render import random_conditions
+
+    rng = np.random.default_rng(0)
+    letter = np.array([[x, 0.0, z] for x in (-0.4, 0.0, 0.4) for z in (1.0, 1.5, 2.0)])
+    seen = set()
+    for _ in range(20):
+        cam, opts = random_conditions(rng, width=320, height=180, min_letter_px=20)
+        assert Camera.from_json(cam.to_json()) == cam  # passes the camera file's checks
+        uv, ok = cam.project(letter)
+        assert ok.all() and np.all((uv >= 0) & (uv < [320, 180]))
+        assert np.ptp(uv[:, 1]) >= 20 * 0.8
+        seen.add(opts["scene"])
+    assert seen == {"clear", "night", "city"}
+    frame = next(render_frames(hover(), cam, **opts))
+    assert frame.shape == (180, 320, 3)
