@@ -110,8 +110,16 @@ def _order_strokes(strokes: list[np.ndarray]) -> list[np.ndarray]:
     chains = _merge_continuations(strokes)
     if not chains:
         return []
-    if len(chains) > 6:  # long words: the font's order
-        return [c[0] for c in sorted(chains, key=lambda c: c[1])]
+    if len(chains) > 5:  # many strokes (bold fonts, words): from the font's first, always the nearest next
+        rest = sorted(chains, key=lambda c: c[1])
+        out = [rest.pop(0)[0]]
+        while rest:
+            end = out[-1][-1]
+            k, rev = min(((k, r) for k in range(len(rest)) for r in (False, True) if not (r and _closed(rest[k][0]))),
+                         key=lambda kr: np.linalg.norm(rest[kr[0]][0][-1 if kr[1] else 0] - end))
+            s = rest.pop(k)[0]
+            out.append(s[::-1].copy() if rev else s)
+        return out
     best = None
     for perm in itertools.permutations(range(len(chains))):
         inversions = sum(chains[a][1] > chains[b][1] for x, a in enumerate(perm) for b in perm[x + 1:])
