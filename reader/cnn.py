@@ -76,10 +76,12 @@ class Reader:
         return torch.softmax(self.net(x), dim=1).numpy()
 
     def read(self, img: np.ndarray, k: int = 3) -> Reading:
-        bbox = L.locate(img)
+        """Locate the trail in a composite and read it; `none` (bbox None) when nothing is painted."""
+        fg = L.foreground(img)
+        bbox = L.locate(img, fg=fg)
         if bbox is None:
             return Reading(NONE, 1.0, ((NONE, 1.0),), None)
-        p = self.classify(L.crop(img, bbox)[None])[0]
+        p = self.classify(L.crop(img, bbox, fg=fg)[None])[0]
         order = np.argsort(p)[::-1][:k]
         top = tuple((self.classes[i], float(p[i])) for i in order)
         return Reading(top[0][0], top[0][1], top, tuple(int(v) for v in bbox))
@@ -112,6 +114,8 @@ class Reader:
         except (SafetensorError, OSError, ValueError, Exception) as e:
             raise InputError(f"{path}: not a safetensors reader model ({e.__class__.__name__}); "
                              "pickle files are refused") from None
+        # crops are tiny: one thread reads them fastest, and leaves the other cores to the video decoder
+        torch.set_num_threads(1)
         classes = tuple(json.loads(meta.get("classes", json.dumps(list(CLASSES)))))
         net = ReaderNet(len(classes))
         try:
@@ -127,4 +131,5 @@ DEFAULT_MODEL = Path(__file__).resolve().parent.parent / "models" / "reader.safe
 
 
 def default_reader() -> Reader:
+    """The shipped reader (models/reader.safetensors)."""
     return Reader.load(DEFAULT_MODEL)

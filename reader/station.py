@@ -117,7 +117,7 @@ class Station:
 
     def __init__(self, reader: Reader, *, station: str = "station-1", source: str = "", sinks=(),
                  evidence_dir=None, char_gap_s: float = 1.6, message_gap_s: float = 4.0, peek_s: float = 0.5,
-                 min_confidence: float = 0.5, threshold: int = 50, min_on_s: float = 0.2, mover_s: float = 1.5,
+                 min_confidence: float = 0.5, threshold: int = 50, min_on_s: float = 0.2, mover_s: float = 2.5,
                  fixed_s: float = 0.6, log=None):
         self.reader, self.station, self.source = reader, station, source
         self.sinks = list(sinks)
@@ -151,8 +151,9 @@ class Station:
             return
         self.frames += 1
         self.last_t = t
-        gray = cv2.max(cv2.max(frame[..., 0], frame[..., 1]), frame[..., 2])
-        small = cv2.resize(gray, (frame.shape[1] // SCALE, frame.shape[0] // SCALE), interpolation=cv2.INTER_AREA)
+        b, g, r = cv2.split(cv2.resize(frame, (frame.shape[1] // SCALE, frame.shape[0] // SCALE),
+                                       interpolation=cv2.INTER_AREA))
+        small = cv2.max(cv2.max(b, g), r)
         if self.bg is None:
             self._start(frame, small)
         diff = cv2.subtract(small, cv2.convertScaleAbs(self.bg))
@@ -160,7 +161,7 @@ class Station:
         near = cv2.dilate(lit, np.ones((7, 7), np.uint8))
         cv2.accumulateWeighted(small, self.bg, 0.05, mask=cv2.bitwise_not(near))
         if self.frames % 5 == 0:
-            cv2.accumulateWeighted(frame, self.bg3, 0.2, mask=cv2.bitwise_not(cv2.resize(near, gray.shape[::-1])))
+            cv2.accumulateWeighted(frame, self.bg3, 0.2, mask=cv2.bitwise_not(cv2.resize(near, frame.shape[1::-1])))
         cv2.accumulateWeighted(lit, self.static, 1 / 60)  # lights that stay put stay in this map
         self._follow(t, frame, lit)
         self._tick(t)
@@ -223,6 +224,10 @@ class Station:
                     if self.message is None:
                         self.message = Message(t0=round(tr.t0, 1))
         self.char_tracks = [tr for tr in self.char_tracks if not tr.mover]
+        if self.char_tracks:
+            self.char_t0 = min(tr.t0 for tr in self.char_tracks)
+            if self.message is not None and not self.message.chars:
+                self.message.t0 = round(self.char_t0, 1)
         self.tracks = [tr for tr in self.tracks if t - tr.t1 < 0.25 and len(tr.ts) < 100_000]
         if self.char_tracks:
             lit_t = max(tr.t1 for tr in self.char_tracks)

@@ -1,0 +1,63 @@
+"""Locate finds the painted trail and ignores stars, compact far blobs and straight streaks."""
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from reader import locate as L
+from reader import trainset as TS
+
+
+def _sky(h=360, w=640, seed=0):
+    rng = np.random.default_rng(seed)
+    img = np.full((h, w, 3), 12, np.uint8)
+    ys, xs = rng.integers(0, h, 80), rng.integers(0, w, 80)
+    img[ys, xs] = 255  # stars and hot pixels: isolated points
+    return img
+
+
+def _paint_s(img, x0=260, y0=100, size=120):
+    t = np.linspace(0, 2 * np.pi, 80)
+    pts = np.column_stack([x0 + size / 2 + 0.3 * size * np.sin(t) * np.sign(np.cos(t / 2)),
+                           y0 + size * t / (2 * np.pi)]).astype(np.int32)
+    cv2.polylines(img, [pts.reshape(-1, 1, 2)], False, (230, 230, 230), 3, cv2.LINE_AA)
+    return pts
+
+
+def test_nothing_painted_is_none_even_with_stars():
+    assert L.locate(_sky()) is None
+
+
+def test_trail_box_covers_the_trail_and_ignores_a_streak_and_a_far_lamp():
+    img = _sky()
+    pts = _paint_s(img)
+    cv2.line(img, (0, 300), (639, 280), (200, 220, 255), 3, cv2.LINE_AA)  # headlights crossing the frame
+    cv2.circle(img, (600, 40), 5, (90, 200, 255), -1)  # a street lamp far from the symbol
+    x, y, w, h = L.locate(img)
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    assert x <= lo[0] + 3 and y <= lo[1] + 3 and x + w >= hi[0] - 3 and y + h >= hi[1] - 3
+    assert y + h < 270 and x + w < 560  # neither the streak nor the lamp was taken in
+
+
+def test_a_painted_straight_stroke_is_kept():
+    img = _sky()
+    cv2.line(img, (320, 100), (320, 240), (230, 230, 230), 3, cv2.LINE_AA)  # the letter I
+    x, y, w, h = L.locate(img)
+    assert abs(y - 100) <= 4 and abs(y + h - 240) <= 4
+
+
+def test_crop_is_the_normalised_cnn_input():
+    img = _sky()
+    _paint_s(img)
+    c = L.crop(img, L.locate(img))
+    assert c.shape == (L.INPUT_SIZE, L.INPUT_SIZE) and c.dtype == np.float32
+    assert c.max() == 1.0 and c.min() >= 0.0
+    assert c[:4].max() < 0.2 and c[-4:].max() < 0.2  # the margin is dark
+
+
+def test_trail_renderer_is_reproducible_and_draws_the_symbol():
+    a = TS.render_composite("A", np.random.default_rng(7))
+    b = TS.render_composite("A", np.random.default_rng(7))
+    empty = TS.render_composite(None, np.random.default_rng(7))
+    assert np.array_equal(a, b)
+    assert (a > 0.5).sum() > 3 * max(1, (empty > 0.5).sum())

@@ -1,0 +1,81 @@
+"""The camera station on real rendered videos: one alarm per SOS, the alarm reaching a subscriber, the
+message assembled with its digits, distractor lights ignored, bad frames skipped, restarts idempotent."""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import cv2
+import pytest
+
+from reader.alarms import read_alarms
+from reader.cnn import default_reader
+from reader.station import Station
+from station_support import MOSQUITTO, Broker, Subscriber, flight_video
+
+DRONELIGHT = [sys.executable, "-m", "reader.cli"]
+
+
+@pytest.fixture(scope="module")
+def sos_video(tmp_path_factory):
+    """SOS painted in front of a blinking beacon, passing headlights and a flickering street light."""
+    return flight_video("SOS", tmp_path_factory.mktemp("sos") / "sos.mp4", distractors=3, seed=3)
+
+
+def _watch(video, alarms, evidence, mqtt, station="test-station"):
+    p = subprocess.run(DRONELIGHT + ["watch", "--source", str(video), "--alarms", str(alarms), "--evidence",
+                                     str(evidence), "--mqtt", mqtt, "--topic", "test/alarms", "--station", station,
+                                     "--json"], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stderr
+    return json.loads(p.stdout)
+
+
+@pytest.mark.skipif(not os.path.exists(MOSQUITTO), reason="mosquitto is not installed")
+def test_watch_raises_one_sos_alarm_that_reaches_a_subscriber(sos_video, tmp_path):
+    video, last_stroke = sos_video
+    broker = Broker(tmp_path)
+    sub = None
+    try:
+        sub = Subscriber(broker.host, broker.port, "test/alarms", "rescue-team")
+        alarms = tmp_path / "alarms.jsonl"
+        summary = _watch(video, alarms, tmp_path / "evidence", f"{broker.host}:{broker.port}")
+        assert set(summary) >= {"frames", "alarms", "messages", "seconds"}
+        assert summary["messages"] == ["SOS"] and summary["alarms"] == 1 and summary["frames"] > 100
+        logged = read_alarms(alarms)
+        assert len(logged) == 1
+        a = logged[0]
+        assert (a.message, a.rule, a.station) == ("SOS", "SOS", "test-station")
+        assert 0 < a.time - last_stroke <= 1.0, "the alarm must come within 1 s of the last stroke"
+        img = cv2.imread(a.evidence)
+        assert img is not None and img.max() > 100  # the composite that was read
+        got = sub.wait_for(1)
+        assert [m["id"] for m in got] == [a.id] and got[0]["message"] == "SOS"
+        # a restarted station on the same video raises nothing new, on disk or on the broker
+        _watch(video, alarms, tmp_path / "evidence", f"{broker.host}:{broker.port}")
+        assert read_alarms(alarms) == logged
+        assert len(sub.wait_for(2, timeout=2.0)) == 1
+    finally:
+        if sub is not None:
+            sub.close()
+        broker.stop()
+
+
+def test_sign_with_digits_is_one_message_and_bad_frames_are_skipped(tmp_path):
+    from reader.composite import video_frames
+
+    video, last_stroke = flight_video("X3", tmp_path / "x3.mp4", seed=5)
+    lines = []
+    st = Station(default_reader(), station="s", source=str(video), log=lines.append)
+    t = 0.0
+    for i, (t, frame) in enumerate(video_frames(video)):
+        st.feed(t, None if i == 40 else frame)  # one frame lost by the decoder
+    st.finish(t)
+    assert st.skipped == 1 and any("skipped" in line for line in lines)
+    assert [m.text for m in st.messages] == ["X 3"]
+    assert [(a.message, a.rule) for a in st.alarms] == [("X 3", "X")]
+    assert [len(m.chars) for m in st.messages] == [2]
+    ch = st.messages[0].chars[0]
+    assert ch.reading.symbol == "X" and ch.t1 < st.messages[0].chars[1].t0
+    assert st.alarms[0].time > last_stroke  # a sign waits for the end of the message (digits may follow)
