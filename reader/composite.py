@@ -44,6 +44,8 @@ class Compositor:
             raise InputError(f"composite mode must be one of {', '.join(MODES)}, got {mode!r}")
         if window_s is not None and not (window_s > 0 and fps > 0 and blocks >= 1):
             raise InputError("a sliding window needs window_s > 0, fps > 0 and blocks >= 1")
+        if window_s is not None and mode == "comet":
+            raise InputError("comet mode fades by itself (comet_s); it takes no sliding window")
         if comet_s is not None:
             decay = float(np.exp(-1.0 / (comet_s * fps)))
         if not 0 < decay < 1:
@@ -87,7 +89,7 @@ class Compositor:
         self.count += 1
         if self.fill_gaps and self.mode != "mean":
             self._fill_gap(src)
-        if self.block_frames and self.count >= self.block_frames and self.mode != "comet":
+        if self.block_frames and self.count >= self.block_frames:
             self._close_block()
 
     def _start(self, frame: np.ndarray) -> None:

@@ -206,6 +206,8 @@ def test_garbage_or_damaged_videos_never_crash(tmp_path, video):
 def test_compositor_rejects_bad_modes_and_mismatched_frames():
     with pytest.raises(InputError, match="mode"):
         Compositor("brighten")
+    with pytest.raises(InputError, match="window"):
+        Compositor("comet", window_s=2.0)
     c = Compositor("lighten")
     c.add(np.zeros((10, 10, 3), np.uint8))
     with pytest.raises(InputError, match="shape"):
