@@ -134,28 +134,44 @@ def test_nobody_listening_is_a_one_line_error(udp_port, tmp_path, plan_s, capsys
     assert not (tmp_path / "f.json").exists()
 
 
-def test_sitl_command_serves_cflib(udp_port, tmp_path):
+def test_sitl_served_vehicle_lands_on_ctrl_c_mid_flight(udp_port, plan_s, tmp_path):
+    """`dronelight sitl crazyflie` serves it; `dronelight fly` flies it; Ctrl-C on fly lands it, then closes."""
+    import signal
     import subprocess
     import sys
     import time
 
-    proc = subprocess.Popen([sys.executable, "-m", "reader.cli", "sitl", "crazyflie", "--port", str(udp_port),
-                             "--duration", "3", "--json"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    plan_path, log_path = tmp_path / "s.json", tmp_path / "flight.json"
+    plan_s.save(plan_path)
+    x, y, _ = plan_s.xyz[0]
+    sitl = subprocess.Popen([sys.executable, "-m", "reader.cli", "sitl", "crazyflie", "--port", str(udp_port),
+                             "--start", f"{x},{y},0", "--json"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    fly = None
     try:
-        deadline = time.monotonic() + 3
-        while True:
-            try:
-                with CrazyflieDrone(f"udp://127.0.0.1:{udp_port}", cache_dir=tmp_path, connect_timeout_s=1) as drone:
-                    pf = drone.check()
-                break
-            except DroneError:
-                if time.monotonic() > deadline:
-                    raise
-                time.sleep(0.2)
-        out, err = proc.communicate(timeout=10)
+        deadline = time.monotonic() + 20
+        while "udp://" not in (sitl.stderr.readline() or ""):
+            assert time.monotonic() < deadline and sitl.poll() is None, "sitl did not start"
+        fly = subprocess.Popen([sys.executable, "-m", "reader.cli", "fly", "--plan", str(plan_path), "--backend",
+                                "crazyflie", "--uri", f"udp://127.0.0.1:{udp_port}", "--log", str(log_path)],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        while "painting" not in (fly.stderr.readline() or "painting"):
+            pass
+        assert fly.poll() is None, "the flight never started"
+        time.sleep(1.5)
+        fly.send_signal(signal.SIGINT)
+        _, err = fly.communicate(timeout=20)
+        sitl.send_signal(signal.SIGINT)
+        out, _ = sitl.communicate(timeout=10)
     finally:
-        proc.kill()
-    assert proc.returncode == 0 and pf.battery_v > 3.5
+        for proc in (sitl, fly):
+            if proc is not None:
+                proc.kill()
+    assert fly.returncode == 130 and "interrupted" in err
     summary = json.loads(out.strip().splitlines()[-1])
     assert summary["vehicle"] == "crazyflie" and summary["port"] == udp_port
-    assert f"udp://127.0.0.1:{udp_port}" in err
+    events = summary["events"]
+    assert events.index("takeoff") < events.index("land")  # a commanded landing, not the link-loss failsafe
+    assert "landed" in events and not [e for e in events if e.startswith("link lost")]
+    assert summary["position"][2] < 0.02
+    assert not log_path.exists()  # no partial output

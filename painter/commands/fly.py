@@ -48,6 +48,8 @@ def make_drone(args):
 def fly_with(drone, plan):
     """Fly one plan on a drone from `make_drone`; real backends are connected, flown and closed."""
     if hasattr(drone, "connect"):
+        if drone.on_phase is None:
+            drone.on_phase = lambda what: info(f"{drone.name}: {what}")
         with drone:
             log = drone.fly(plan)
         return log, bool(drone.link_lost)

@@ -65,6 +65,11 @@ class Drone(abc.ABC):
     def __init__(self) -> None:
         self.link_lost = False
         self.flying = False
+        self.on_phase = None  # called with "pre-flight", "take-off", "painting", "landing" as the mission goes
+
+    def _phase(self, what: str) -> None:
+        if self.on_phase is not None:
+            self.on_phase(what)
 
     # --- what a backend provides -------------------------------------------------------------
     @abc.abstractmethod
@@ -111,11 +116,15 @@ class Drone(abc.ABC):
 
     def fly(self, plan: FlightPlan) -> FlightLog:
         """The whole mission: pre-flight check, take-off to the first point, the plan, landing."""
+        self._phase("pre-flight")
         self.check()
         start = plan.xyz[0]
+        self._phase("take-off")
         self.takeoff(start, max(1.0, float(start[2]) / self.takeoff_speed_mps))
+        self._phase("painting")
         plan_start = self.fly_plan(plan)
         if not self.link_lost:
+            self._phase("landing")
             self.land()
         return self.flight_log(plan_start, plan.text)
 
