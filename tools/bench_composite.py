@@ -1,7 +1,8 @@
 """Benchmark: is long-exposure compositing faster than decoding the video, and how fast is rendering?
 
 It writes its own 1920x1080 MPEG-4 video of a simulated flight (a rendered night scene), then measures on
-that one file: decode alone (`decode_fps`), decode plus lighten compositing (`decode_lighten_fps`),
+that one file: decode alone (`decode_fps`, through `video_frames` as the station decodes; a bare
+cv2.VideoCapture loop is `decode_plain_loop_fps`), decode plus lighten compositing (`decode_lighten_fps`),
 compositing alone on frames already in memory for `lighten`, `lighten-bg` and a naive compositor (float32
 numpy, a new array each frame), and rendering at 1280x720 in memory (`render_fps`). Targets:
 ratio_vs_decode = decode_lighten_fps / decode_fps >= 0.9, ratio_vs_naive = lighten_fps / naive_fps >= 20,
@@ -56,14 +57,16 @@ def decode(path: Path) -> int:
     return n
 
 
-def decode_lighten(path: Path) -> int:
-    """Decode and lighten-composite every frame the way the station does (video_frames + Compositor)."""
-    comp = Compositor("lighten")
+def decode_source(path: Path, comp: Compositor | None = None) -> int:
+    """Decode every frame the way the station does (video_frames, which decodes ahead in a thread),
+    lighten-compositing each one if `comp` is given."""
     n = 0
     for _, frame in video_frames(path):
-        comp.add(frame)
+        if comp is not None:
+            comp.add(frame)
         n += 1
-    comp.result()
+    if comp is not None:
+        comp.result()
     return n
 
 
@@ -84,10 +87,12 @@ def run(seconds: float = 4.0, repeats: int = 3, in_memory: int = 40) -> dict:
         n_video = write_video(render_frames(log, cam_hd, scene="city", distractors=3, start_s=2.0,
                                             end_s=2.0 + seconds), video, cam_hd.fps)
         decode(video)  # warm the file cache
-        decode_fps = decode_lighten_fps = 0.0
-        for _ in range(repeats):  # interleaved, so both see the same machine load
-            decode_fps = max(decode_fps, _best(lambda: decode(video), 1))
-            decode_lighten_fps = max(decode_lighten_fps, _best(lambda: decode_lighten(video), 1))
+        plain_fps = decode_fps = decode_lighten_fps = 0.0
+        for _ in range(repeats):  # interleaved, so all see the same machine load
+            plain_fps = max(plain_fps, _best(lambda: decode(video), 1))
+            decode_fps = max(decode_fps, _best(lambda: decode_source(video), 1))
+            decode_lighten_fps = max(decode_lighten_fps,
+                                     _best(lambda: decode_source(video, Compositor("lighten")), 1))
         cap = cv2.VideoCapture(str(video))
         frames = [cap.read()[1] for _ in range(min(in_memory, n_video))]
         cap.release()
@@ -113,6 +118,7 @@ def run(seconds: float = 4.0, repeats: int = 3, in_memory: int = 40) -> dict:
     render_city_fps = _best(lambda: render(scene="city", distractors=3), repeats)
     res = {
         "video": f"{cam_hd.width}x{cam_hd.height} mp4v, {n_video} frames",
+        "decode_plain_loop_fps": round(plain_fps, 1),
         "decode_fps": round(decode_fps, 1), "decode_lighten_fps": round(decode_lighten_fps, 1),
         "lighten_fps": round(lighten_fps, 1), "lighten_bg_fps": round(lighten_bg_fps, 1),
         "naive_fps": round(naive_fps, 1), "render_fps": round(render_fps, 1),
