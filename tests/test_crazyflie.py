@@ -175,3 +175,21 @@ def test_sitl_served_vehicle_lands_on_ctrl_c_mid_flight(udp_port, plan_s, tmp_pa
     assert "landed" in events and not [e for e in events if e.startswith("link lost")]
     assert summary["position"][2] < 0.02
     assert not log_path.exists()  # no partial output
+
+
+def test_low_battery_fails_preflight_and_emergency_stop_locks(udp_port, tmp_path):
+    vehicle = LoopbackCrazyflie(port=udp_port, battery_v=3.3).start()
+    try:
+        with CrazyflieDrone(f"udp://127.0.0.1:{udp_port}", cache_dir=tmp_path) as drone:
+            with pytest.raises(DroneError, match="battery"):
+                drone.check()
+            drone.emergency_stop()
+            for _ in range(50):
+                if vehicle.locked:
+                    break
+                threading.Event().wait(0.02)
+            threading.Event().wait(0.15)  # cflib caches the supervisor bits for 0.1 s
+            assert drone.preflight().armable is False  # locked until rebooted
+    finally:
+        vehicle.stop()
+    assert vehicle.locked and not vehicle.motors_on

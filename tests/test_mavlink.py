@@ -113,3 +113,19 @@ def test_no_vehicle_and_bad_options_are_one_line_errors(udp_port, plan_s, tmp_pa
         err = capsys.readouterr().err.strip().splitlines()
         assert rc == 2 and len(err) == 1
     assert not (tmp_path / "f.json").exists()
+
+
+def test_ardupilot_lands_when_ground_station_heartbeats_stop(udp_port):
+    vehicle = LoopbackMavlink(port=udp_port, autopilot="ardupilot", gcs_timeout_s=0.6).start()
+    try:
+        with MavlinkDrone(f"udp:127.0.0.1:{udp_port}") as drone:
+            assert drone.autopilot == "ardupilot"
+            drone.set_mode(True)
+            drone.command(drone.m.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+            drone.command(drone.m.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 0.4)
+            assert drone._spin(5.0, lambda: drone._here()[2] > 0.35)
+            threading.Event().wait(3.0)  # the ground station goes quiet: no pump, no heartbeat
+        assert not vehicle.armed and vehicle.position[2] < 0.02
+        assert any(e.startswith("gcs heartbeat lost") for _, e in vehicle.events)
+    finally:
+        vehicle.stop()
