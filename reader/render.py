@@ -96,11 +96,11 @@ class Sensor:
         self.hot = np.unravel_index(flat, (cam.height, cam.width))
         self.hot_level = rng.uniform(120, 400, n_hot).astype(np.float32) * gain
 
-    def expose(self, signal: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        """Sensor response (float32, unclipped) to a linear `signal` at gain 1."""
+    def mean_and_sd(self, signal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Mean response and noise standard deviation (float32) to a linear `signal` at gain 1."""
         s = signal * np.float32(self.gain)
         sd = np.sqrt(np.float32(self.shot * self.gain) * np.maximum(s, 0) + np.float32((self.gain * self.read) ** 2))
-        return s + sd * rng.standard_normal(s.shape, dtype=np.float32)
+        return s, sd
 
 
 def _codec(img: np.ndarray, quality: int | None) -> np.ndarray:
@@ -112,12 +112,19 @@ def _codec(img: np.ndarray, quality: int | None) -> np.ndarray:
 
 
 def _background_bank(cam: Camera, sky: np.ndarray, sensor: Sensor, rng, n: int, quality) -> list[np.ndarray]:
-    """`n` noisy, compressed still frames of the scene; each video frame starts as a copy of one."""
+    """`n` noisy, compressed still frames of the scene; each video frame starts as a copy of one.
+
+    One tall field of normal noise is drawn; frame k takes the rows from 37 k on, so every pixel gets an
+    independent value in each frame for the price of one draw.
+    """
+    mean, sd = sensor.mean_and_sd(sky)
+    h = sky.shape[0]
+    z = rng.standard_normal((h + 37 * (n - 1),) + sky.shape[1:], dtype=np.float32)
     bank = []
-    for _ in range(n):
-        f = sensor.expose(sky, rng)
+    for k in range(n):
+        f = cv2.add(mean, cv2.multiply(sd, z[37 * k:37 * k + h]))
         f[sensor.hot] += sensor.hot_level[:, None]
-        bank.append(_codec(np.clip(f + np.float32(0.5), 0, 255).astype(np.uint8), quality))
+        bank.append(_codec(cv2.convertScaleAbs(cv2.max(f, 0.0)), quality))  # rounds and saturates at 255
     return bank
 
 
