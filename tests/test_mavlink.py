@@ -60,6 +60,10 @@ def test_fly_s_on_ardupilot_guided_with_relay_led(udp_port, plan_s, tmp_path, ca
     lit_z = np.array([h[1][2] for h in vehicle.history])[relay == 1]
     assert lit_z.min() > plan_s.xyz[:, 2].min() - 0.05
     assert not vehicle.armed and vehicle.position[2] < 0.02
+    # position targets streamed at >= 10 Hz through the letter
+    st = np.array(vehicle.setpoint_times)
+    gaps = np.diff(st[(st > st[0] + 1.0) & (st < st[-1] - 1.0)])
+    assert np.median(gaps) <= 0.1 and np.percentile(gaps, 95) <= 0.15
 
 
 def test_px4_offboard_link_cut_lands_and_keeps_the_log(udp_port, plan_s):

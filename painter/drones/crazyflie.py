@@ -105,6 +105,7 @@ class CrazyflieDrone(Drone):
         self._led: list[tuple[float, tuple]] = [(0.0, (0.0, 0.0, 0.0))]
         self._ring = {"effect": None, "solidRed": 0, "solidGreen": 0, "solidBlue": 0}
         self._last_rx = (None, 0.0)  # (vehicle time s, wall time) of the newest log sample
+        self._log_from = -np.inf
         self._ms_wrap = 0
         self._last_ms = -1
 
@@ -248,6 +249,7 @@ class CrazyflieDrone(Drone):
         raise DroneError(f"crazyflie at {self.uri}: the supervisor would not arm")
 
     def takeoff(self, position, duration_s: float) -> None:
+        self._log_from = self._now_vehicle() - 0.1  # the log starts with the take-off
         self._arm()
         x, y, z = (float(v) for v in position)
         hl = self.cf.high_level_commander
@@ -341,6 +343,8 @@ class CrazyflieDrone(Drone):
         with self._lock:
             pose = np.array(self._pose, dtype=float)
             led = list(self._led)
+        if len(pose) and (pose[:, 0] >= self._log_from).sum() >= 2:
+            pose = pose[pose[:, 0] >= self._log_from]
         if len(pose) < 2:
             raise DroneError(f"crazyflie at {self.uri}: fewer than two position samples were received")
         t = pose[:, 0]

@@ -75,6 +75,7 @@ class LoopbackMavlink:
         self._setpoint = None  # (p, v, a, wall time received), ENU
         self._hold = None
         self._last_gcs = None
+        self.setpoint_times: list[float] = []  # when each position target arrived (vehicle clock)
         self.events: list[tuple[float, str]] = []
         self.history: list[tuple[float, np.ndarray, dict, dict, bool]] = []
         self._cut = False
@@ -306,6 +307,7 @@ class LoopbackMavlink:
                 p = self.quad.p.copy()
             with self._lock:
                 self._setpoint = (p, v, a, time.monotonic())
+            self.setpoint_times.append(self.now)
 
     def _telemetry(self, t: float) -> None:
         m, mav = self.m, self.conn.mav

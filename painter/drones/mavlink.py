@@ -72,6 +72,7 @@ class MavlinkDrone(Drone):
         self._last_rx = time.monotonic()
         self._last_pose = (None, 0.0)
         self._next_hb = 0.0
+        self._log_from = -np.inf
 
     # --- link ----------------------------------------------------------------------------------
     def connect(self) -> None:
@@ -233,6 +234,7 @@ class MavlinkDrone(Drone):
     def takeoff(self, position, duration_s: float) -> None:
         from .sim import _mj_line
 
+        self._log_from = self._vehicle_time() - 0.1  # the log starts with the take-off
         target = np.asarray(position, float)
         ground = self._here()
         if self.autopilot == "ardupilot":
@@ -310,6 +312,8 @@ class MavlinkDrone(Drone):
 
     def flight_log(self, plan_start_s: float = 0.0, text: str = "") -> FlightLog:
         pose = np.array(self._pose, dtype=float)
+        if len(pose) and (pose[:, 0] >= self._log_from).sum() >= 2:
+            pose = pose[pose[:, 0] >= self._log_from]
         if len(pose) < 2:
             raise DroneError(f"mavlink {self.connect_string}: fewer than two position samples were received")
         led_t = np.array([lt for lt, _ in self._led])
