@@ -95,6 +95,15 @@ class Sensor:
         flat = rng.choice(cam.width * cam.height, n_hot, replace=False) if n_hot else np.zeros(0, int)
         self.hot = np.unravel_index(flat, (cam.height, cam.width))
         self.hot_level = rng.uniform(120, 400, n_hot).astype(np.float32) * gain
+        self._table = rng.standard_normal(1 << 18, dtype=np.float32)
+
+    def normal(self, shape: tuple, rng: np.random.Generator) -> np.ndarray:
+        """Standard normal noise of `shape`: a random stretch of a pre-drawn table (fast for small regions)."""
+        size = int(np.prod(shape))
+        if size > len(self._table) // 2:
+            return rng.standard_normal(shape, dtype=np.float32)
+        start = int(rng.integers(len(self._table) - size))
+        return self._table[start:start + size].reshape(shape)
 
     def mean_and_sd(self, signal: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Mean response and noise standard deviation (float32) to a linear `signal` at gain 1."""
@@ -168,7 +177,7 @@ def _splat(frame: np.ndarray, paths: list[np.ndarray], bgr: np.ndarray, energy: 
         light += bloom[..., None] * (np.float32(0.5) + 0.5 * tint)
         light += np.minimum(excess, 3 * SATURATION)[..., None] * np.float32(0.25)  # clipped cores go white
     sd = np.sqrt(np.float32(sensor.shot * sensor.gain) * light)
-    light += sd * rng.standard_normal(light.shape, dtype=np.float32)
+    light += sd * sensor.normal(light.shape, rng)
     out = np.clip(frame[Y0:Y1, X0:X1].astype(np.float32) + light + np.float32(0.5), 0, 255).astype(np.uint8)
     frame[Y0:Y1, X0:X1] = _codec(out, quality)
 

@@ -123,7 +123,8 @@ def test_scenes_city_glows_from_below_and_clear_has_the_most_stars():
     assert city[-60:].mean() > 1.5 * city[:60].mean()
 
     def stars(scene):
-        f = next(render_frames(log, cam, scene=scene, codec_quality=None, noise=0.0, shot=0.0, moon=False))
+        f = next(render_frames(log, cam, scene=scene, codec_quality=None, noise=0.0, shot=0.0, moon=False,
+                               hot_pixels=0.0))
         g = f[:200].max(axis=2).astype(np.int16)
         return int((g - cv2.medianBlur(f[:200].max(axis=2), 5) > 12).sum())
 
