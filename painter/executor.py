@@ -232,7 +232,10 @@ class _Ray:
 
     def cancel(self) -> None:
         for ref in self.pending:
-            self.ray.cancel(ref, force=True)
+            try:
+                self.ray.cancel(ref, force=True)
+            except Exception:  # noqa: BLE001 - finished meanwhile, or a client that cannot force
+                pass
         self.pending.clear()
 
     def close(self) -> None:
