@@ -212,18 +212,19 @@ def _is_frame_source(source) -> bool:
 
 
 def video_frames(source, start_s: float = 0.0, end_s: float | None = None, *, fps: float | None = None,
-                 prefetch: int = 4):
+                 prefetch: int = 4, name: str | None = None):
     """Yield (time_s, frame) from a video file, device index, URL or an iterator of frames / (t, frame).
 
     A video that breaks part way (truncated, corrupt) yields the frames that could be decoded, then stops;
     `InputError` is raised only if not one frame could be read. Times are frame index / fps. A thread
-    decodes up to `prefetch` frames ahead, so decoding and compositing overlap.
+    decodes up to `prefetch` frames ahead, so decoding and compositing overlap; `name` names the source
+    in error messages.
     """
     if _is_frame_source(source):
         yield from _iter_frames(source, start_s, end_s, fps or 30.0)
         return
     cap = open_video(source)
-    name = "video" if isinstance(source, cv2.VideoCapture) else source
+    name = name or ("video" if isinstance(source, cv2.VideoCapture) else source)
     rate = fps or cap.get(cv2.CAP_PROP_FPS)
     rate = rate if rate and np.isfinite(rate) and 0 < rate < 1000 else 30.0
     q: queue.Queue = queue.Queue(maxsize=max(1, prefetch))
@@ -247,8 +248,8 @@ def video_frames(source, start_s: float = 0.0, end_s: float | None = None, *, fp
                 pass
         cap.release()
     if n == 0:
-        raise InputError(f"{name}: no frame could be decoded between {start_s} s and {end_s} s "
-                         "(corrupt, truncated or empty video)")
+        span = f"from {start_s} s" + (f" to {end_s} s" if end_s is not None else "")
+        raise InputError(f"{name}: no frame could be decoded {span} (corrupt, truncated, empty or too short)")
 
 
 def _decode(cap: cv2.VideoCapture, q: queue.Queue, stop: threading.Event, rate: float, start_s: float,

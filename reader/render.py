@@ -338,7 +338,7 @@ class _Ffmpeg:
     """An H.264 writer through the ffmpeg command: fragmented MP4 (a keyframe and a fragment every second),
     so a recording cut short (power loss, full disk) still plays up to the last fragment."""
 
-    def __init__(self, path: Path, fps: float, size: tuple[int, int]):
+    def __init__(self, tmp: Path, fps: float, size: tuple[int, int], path: Path):
         exe = shutil.which("ffmpeg")
         if exe is None:
             raise InputError(f"{path}: codec h264 needs the ffmpeg command (apt install ffmpeg)")
@@ -349,7 +349,7 @@ class _Ffmpeg:
             [exe, "-hide_banner", "-loglevel", "error", "-y", "-f", "rawvideo", "-pix_fmt", "bgr24",
              "-s", f"{size[0]}x{size[1]}", "-r", f"{fps}", "-i", "-", "-c:v", "libx264", "-preset", "superfast",
              "-crf", "20", "-pix_fmt", "yuv420p", "-g", gop, "-movflags", "+frag_keyframe+empty_moov+default_base_moof",
-             "-f", "mp4", str(path)], stdin=subprocess.PIPE, stderr=subprocess.PIPE)
+             "-f", "mp4", str(tmp)], stdin=subprocess.PIPE, stderr=subprocess.PIPE)
         self.path = path
 
     def write(self, frame: np.ndarray) -> None:
@@ -398,7 +398,7 @@ def write_video(frames, path, fps: float, size: tuple[int, int] | None = None, c
                 h, w = f.shape[:2]
                 size = (w, h)
                 if codec == "h264":
-                    writer = _Ffmpeg(tmp, fps, size)
+                    writer = _Ffmpeg(tmp, fps, size, path)
                 else:
                     writer = cv2.VideoWriter(str(tmp), fourcc, fps, (w, h))
                     if not writer.isOpened():

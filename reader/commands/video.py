@@ -95,7 +95,7 @@ def cmd_composite(args) -> int:
     fps = cap.get(cv2.CAP_PROP_FPS) or 30.0
     comp = Compositor(args.mode, window_s=args.window, fps=fps, comet_s=args.comet_s, fill_gaps=args.fill_gaps)
     n, last_t = 0, None
-    for t, frame in video_frames(cap, args.start, args.end, fps=fps):
+    for t, frame in video_frames(cap, args.start, args.end, fps=fps, name=args.video):
         comp.add(frame)
         n, last_t = n + 1, t
     if n == 0:
