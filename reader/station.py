@@ -4,7 +4,8 @@ LED-off gaps, composite and read each character, assemble the message and raise 
 Which light is the LED: every light above the background is tracked from frame to frame (nearest blob
 within a gate). A track becomes part of the painting once it has shone for `min_on_s` (a blinking
 beacon flashes shorter); lights that stay put (a street light, flickering or not) are learnt into a
-static-light map and ignored; a light that keeps moving steadily along a straight line for
+static-light map and ignored; a light that comes in over the frame's edge must first prove it is
+not a passer-by; a light that keeps moving steadily along a straight line for
 `mover_s` (headlights, a passing aircraft) is dropped with everything it drew, since a painted stroke
 slows to a stop at its ends. Once a character has been read, new tracks far from where the drone paints
 are ignored. Each track keeps its own small patches of light, so a character's composite holds only the
@@ -77,6 +78,7 @@ class Track:
         self.box = list(box)  # x0, y0, x1, y1 in full-resolution pixels
         self.patches = []  # (x0, y0, bgr patch of light above the background)
         self.mover = False
+        self.from_edge = False
         self.checked_s = 0.0
 
     @property
@@ -198,6 +200,9 @@ class Station:
                     best, bd = tr, d
             if best is None:
                 best = Track(t, (cx, cy), box)
+                m = 0.03 * lit.shape[1]
+                # a light coming in over the frame's edge is a passer-by until it proves otherwise
+                best.from_edge = cx < m or cy < m or cx > lit.shape[1] - m or cy > lit.shape[0] - m
                 self.tracks.append(best)
             else:
                 best.add(t, (cx, cy), box)
@@ -217,7 +222,8 @@ class Station:
                 if tr.steady_mover(self.mover_s):
                     tr.mover, tr.patches = True, []
                     self.log(f"light moving steadily since {tr.t0:.1f}s ignored (not the painting light)")
-            if tr.on_s >= self.min_on_s and not tr.mover and tr not in self.char_tracks and self._in_region(tr):
+            if tr.on_s >= (self.mover_s if tr.from_edge else self.min_on_s) and not tr.mover \
+                    and tr not in self.char_tracks and self._in_region(tr):
                 self.char_tracks.append(tr)
                 if self.char_t0 is None:
                     self.char_t0 = tr.t0

@@ -7,7 +7,8 @@
 2. `none` false positives: clutter-only composites read as a symbol                   target <= 0.5 %
 3. milliseconds per crop (CNN, batch of 256, and single crops)                         target <= 2 ms
 4. video validation: full rendered videos of every symbol (`render_frames` through several cameras, cut
-   and composited per character by the station), accuracy per camera
+   and composited per character by the station, with distractor lights), accuracy per camera; two of the
+   cameras and their render options are drawn by `reader.render.random_conditions`
 5. station speed on a 1280x720 30 fps video (decode + station) as a multiple of real time  target >= 3x
 6. time from the last stroke to the SOS alarm, in video seconds                         target <= 1 s
 """
@@ -33,7 +34,7 @@ from reader import trainset as TS  # noqa: E402
 from reader.camera import Camera  # noqa: E402
 from reader.cnn import CLASSES, NONE, Reader, default_reader  # noqa: E402
 from reader.composite import video_frames  # noqa: E402
-from reader.render import render_frames, write_video  # noqa: E402
+from reader.render import random_conditions, render_frames, write_video  # noqa: E402
 from reader.station import Station  # noqa: E402
 
 # cameras for the video validation: none of them is the training distribution's centre
@@ -96,9 +97,12 @@ def video_validation(reader: Reader, symbols, cameras: dict, seed: int = 5) -> d
     assert len(wins) == len(symbols), (len(wins), len(symbols))
     out = {}
     for ci, (name, cam) in enumerate(cameras.items()):
+        opts = dict(distractors=3, seed=seed + ci, noise=4.0)
+        if isinstance(cam, tuple):  # (camera, render options) from reader.render.random_conditions
+            cam, opts = cam
         st = Station(reader, station="bench", message_gap_s=1e9)
         t = 0.0
-        for i, frame in enumerate(render_frames(log, cam, distractors=3, seed=seed + ci, noise=4.0)):
+        for i, frame in enumerate(render_frames(log, cam, **opts)):
             t = i / cam.fps
             st.feed(t, frame)
         st.finish(t)
@@ -156,7 +160,11 @@ def main(argv=None) -> int:
     print(f"CNN: {res['speed']['batch256_ms_per_crop']:.3f} ms per crop in a batch of 256, "
           f"{res['speed']['single_ms_per_crop']:.2f} ms for a single crop (target <= 2 ms)", flush=True)
     if not args.skip_video:
-        cams = dict(list(VIDEO_CAMERAS.items())[:1]) if args.quick else VIDEO_CAMERAS
+        cams = dict(list(VIDEO_CAMERAS.items())[:1]) if args.quick else dict(VIDEO_CAMERAS)
+        if not args.quick:
+            rng = np.random.default_rng(2026)
+            for k in range(2):  # cameras and render options nothing was tuned on
+                cams[f"random-conditions-{k}"] = random_conditions(rng, width=640, height=360)
         syms = ["S", "O", "X", "3"] if args.quick else list(SYMBOLS)
         res["video"] = video_validation(reader, syms, cams)
         for name, v in res["video"]["cameras"].items():

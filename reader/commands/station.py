@@ -26,6 +26,8 @@ def register(sub) -> None:
     p.add_argument("--topic", default="dronelight/alarms")
     p.add_argument("--station", default="station-1")
     p.add_argument("--model", type=Path)
+    p.add_argument("--min-confidence", type=float, default=0.5,
+                   help="raise an alarm only if every character was read at least this sure (0..1)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_watch)
 
@@ -70,6 +72,8 @@ def cmd_watch(args) -> int:
     from ..station import Station
 
     t0 = time.time()
+    if not 0 <= args.min_confidence <= 1:
+        raise InputError(f"--min-confidence must be in 0..1, got {args.min_confidence}")
     sinks = [JsonlSink(args.alarms), StdoutSink()]
     mqtt = None
     if args.mqtt:
@@ -80,7 +84,7 @@ def cmd_watch(args) -> int:
 
         heartbeat = Heartbeat(host, port, args.station).start()  # the rescue desk sees this station watching
     station = Station(_reader(args.model), station=args.station, source=str(args.source), sinks=sinks,
-                      evidence_dir=args.evidence, log=info)
+                      evidence_dir=args.evidence, min_confidence=args.min_confidence, log=info)
     last = 0.0
     try:
         for t, frame in video_frames(args.source):
