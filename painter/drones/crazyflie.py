@@ -7,6 +7,7 @@ comes back through a log block. Offline, `udp://127.0.0.1:19850` reaches `dronel
 """
 from __future__ import annotations
 
+import logging
 import threading
 import time
 from pathlib import Path
@@ -22,6 +23,7 @@ OFFLINE_URI = "udp://127.0.0.1:19850"
 TRAJECTORY_ID = 1
 EFFECT_OFF, EFFECT_SOLID = 0, 7
 FIT_TOLERANCE_M = 0.002
+logging.getLogger("cflib").addHandler(logging.NullHandler())  # cflib's warnings are not our stderr lines
 TRAJ_MEM_BYTES, PIECE_BYTES = 4096, 132  # the firmware's trajectory memory; one Poly4D piece
 
 
