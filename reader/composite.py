@@ -212,13 +212,14 @@ def _is_frame_source(source) -> bool:
 
 
 def video_frames(source, start_s: float = 0.0, end_s: float | None = None, *, fps: float | None = None,
-                 prefetch: int = 4, name: str | None = None):
+                 prefetch: int = 4, name: str | None = None, drop_late: bool | None = None):
     """Yield (time_s, frame) from a video file, device index, URL or an iterator of frames / (t, frame).
 
     A video that breaks part way (truncated, corrupt) yields the frames that could be decoded, then stops;
     `InputError` is raised only if not one frame could be read. Times are frame index / fps. A thread
     decodes up to `prefetch` frames ahead, so decoding and compositing overlap; `name` names the source
-    in error messages.
+    in error messages. With `drop_late` (the default for a camera device and rtsp/udp/tcp streams, which
+    do not wait) the oldest waiting frame is dropped when the consumer falls behind, so it stays live.
     """
     if _is_frame_source(source):
         yield from _iter_frames(source, start_s, end_s, fps or 30.0)
@@ -229,7 +230,9 @@ def video_frames(source, start_s: float = 0.0, end_s: float | None = None, *, fp
     rate = rate if rate and np.isfinite(rate) and 0 < rate < 1000 else 30.0
     q: queue.Queue = queue.Queue(maxsize=max(1, prefetch))
     stop = threading.Event()
-    reader = threading.Thread(target=_decode, args=(cap, q, stop, rate, start_s, end_s), daemon=True)
+    if drop_late is None:
+        drop_late = _is_live(source)
+    reader = threading.Thread(target=_decode, args=(cap, q, stop, rate, start_s, end_s, drop_late), daemon=True)
     reader.start()
     n = 0
     try:
@@ -252,8 +255,15 @@ def video_frames(source, start_s: float = 0.0, end_s: float | None = None, *, fp
         raise InputError(f"{name}: no frame could be decoded {span} (corrupt, truncated, empty or too short)")
 
 
+def _is_live(source) -> bool:
+    """A camera device or a network stream: frames come at their own pace."""
+    if isinstance(source, int) or (isinstance(source, str) and source.isdigit()):
+        return True
+    return isinstance(source, str) and source.split("://")[0].lower() in ("rtsp", "rtp", "udp", "tcp", "srt")
+
+
 def _decode(cap: cv2.VideoCapture, q: queue.Queue, stop: threading.Event, rate: float, start_s: float,
-            end_s: float | None) -> None:
+            end_s: float | None, drop_late: bool = False) -> None:
     """Decode frames into `q` ahead of the consumer (OpenCV releases the GIL while decoding); None ends."""
     i = 0
     try:
@@ -271,6 +281,11 @@ def _decode(cap: cv2.VideoCapture, q: queue.Queue, stop: threading.Event, rate: 
             if not ok or (frame is not None and (frame.ndim != 3 or frame.size == 0)):
                 break
             i += 1
+            if frame is not None and drop_late and q.full():
+                try:
+                    q.get_nowait()  # the consumer is behind: drop the oldest waiting frame
+                except queue.Empty:
+                    pass
             if frame is not None:
                 while not stop.is_set():
                     try:

@@ -252,3 +252,17 @@ def test_sliding_window_equals_the_brute_force_composite_of_its_frames(mode):
         last = np.stack(frames[i - k:i]).astype(np.float64)
         want = last.max(axis=0) if mode == "lighten" else last.mean(axis=0)
         assert np.abs(comp.result().astype(np.float64) - want).max() <= (0 if mode == "lighten" else 0.51)
+
+
+def test_a_slow_consumer_of_a_live_source_gets_the_newest_frames(video):
+    import time
+
+    got = []
+    for t, _ in video_frames(video, prefetch=2, drop_late=True):
+        got.append(round(t * 30))
+        time.sleep(0.01 if len(got) < 3 else 0.0)
+        if len(got) == 3:
+            time.sleep(0.5)  # the decoder runs on meanwhile; stale frames are dropped
+    assert len(got) < 196 and got[-1] == 195  # fewer frames, still up to the end
+    assert all(b > a for a, b in zip(got, got[1:]))
+    assert len(list(video_frames(video, prefetch=2))) == 196  # a file waits for its reader by default
