@@ -8,7 +8,7 @@ numpy, a new array each frame), and rendering at 1280x720 in memory (`render_fps
 ratio_vs_decode = decode_lighten_fps / decode_fps >= 0.9, ratio_vs_naive = lighten_fps / naive_fps >= 20,
 render_fps >= 200. Each figure is the best of `--repeats` runs (the machine may be shared).
 
-    python tools/bench_composite.py [--json] [--seconds 4] [--repeats 3]
+    python tools/bench_composite.py [--json] [--seconds 4] [--repeats 3] [--codec mp4v|h264]
 """
 from __future__ import annotations
 
@@ -78,14 +78,14 @@ def naive_lighten(frames) -> np.ndarray:
     return acc.astype(np.uint8)
 
 
-def run(seconds: float = 4.0, repeats: int = 3, in_memory: int = 40) -> dict:
+def run(seconds: float = 4.0, repeats: int = 3, in_memory: int = 40, codec: str = "mp4v") -> dict:
     """All figures of the benchmark, as a dict."""
     log = _flight()
     cam_hd = Camera(width=1920, height=1080)
     with tempfile.TemporaryDirectory() as tmp:
         video = Path(tmp) / "bench_1080p.mp4"
         n_video = write_video(render_frames(log, cam_hd, scene="city", distractors=3, start_s=2.0,
-                                            end_s=2.0 + seconds), video, cam_hd.fps)
+                                            end_s=2.0 + seconds), video, cam_hd.fps, codec=codec)
         decode(video)  # warm the file cache
         plain_fps = decode_fps = decode_lighten_fps = 0.0
         for _ in range(repeats):  # interleaved, so all see the same machine load
@@ -117,7 +117,7 @@ def run(seconds: float = 4.0, repeats: int = 3, in_memory: int = 40) -> dict:
     render_fps = _best(render, repeats)
     render_city_fps = _best(lambda: render(scene="city", distractors=3), repeats)
     res = {
-        "video": f"{cam_hd.width}x{cam_hd.height} mp4v, {n_video} frames",
+        "video": f"{cam_hd.width}x{cam_hd.height} {codec}, {n_video} frames",
         "decode_plain_loop_fps": round(plain_fps, 1),
         "decode_fps": round(decode_fps, 1), "decode_lighten_fps": round(decode_lighten_fps, 1),
         "lighten_fps": round(lighten_fps, 1), "lighten_bg_fps": round(lighten_bg_fps, 1),
@@ -136,8 +136,9 @@ def main(argv=None) -> int:
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     ap.add_argument("--seconds", type=float, default=4.0, help="length of the benchmark video")
     ap.add_argument("--repeats", type=int, default=3, help="runs per figure (the best counts)")
+    ap.add_argument("--codec", default="mp4v", choices=["mp4v", "h264"], help="codec of the benchmark video")
     args = ap.parse_args(argv)
-    res = run(args.seconds, args.repeats)
+    res = run(args.seconds, args.repeats, codec=args.codec)
     if args.json:
         print(json.dumps(res))
     else:
