@@ -247,8 +247,9 @@ class MavlinkDrone(Drone):
                     return
                 raise DroneError(f"mavlink {self.connect_string}: take-off did not reach {target[2]:.2f} m")
             start = self._here()
-            move = max(1.0, float(np.linalg.norm(target - start)) / self.takeoff_speed_mps)
-            self._stream(move + 0.5, lambda t: _mj_line(start, target, t / move, move))
+            if np.linalg.norm(target - start) > 0.02:  # then over to the first point of the plan
+                move = max(1.0, float(np.linalg.norm(target - start)) / self.takeoff_speed_mps)
+                self._stream(move + 0.5, lambda t: _mj_line(start, target, t / move, move))
         else:  # PX4: OFFBOARD needs setpoints before the switch; the climb is a setpoint ramp
             hold = ground.copy()
             self._stream(0.5, lambda t: (hold, np.zeros(3), np.zeros(3)))
