@@ -64,3 +64,36 @@ def test_paint_bad_sources_are_one_line_errors(session, tmp_path, capsys):
         assert rc == 2 and len(err) == 1 and ("glove" in err[0] or "nothing" in err[0]), (spec, err)
     rc = main(["paint", "--glove", "replay:x", "--backend", "sim", "--uri", "udp://127.0.0.1:1"])
     assert rc == 2
+
+
+def test_ctrl_c_during_a_live_flight_lands_and_closes(session, udp_port, capsys):
+    import _thread
+    import threading
+
+    from painter.drones.loopback_crazyflie import LoopbackCrazyflie
+
+    model_path, glove = session
+    vehicle = LoopbackCrazyflie(port=udp_port).start()
+
+    def interrupt_when_painting():
+        wait = threading.Event()
+        for _ in range(2000):
+            if any(e.startswith("trajectory") for _, e in list(vehicle.events)):
+                wait.wait(1.0)
+                _thread.interrupt_main()  # what Ctrl-C does
+                return
+            wait.wait(0.02)
+
+    threading.Thread(target=interrupt_when_painting, daemon=True).start()
+    try:
+        rc = main(["paint", "--glove", f"replay:{glove}", "--backend", "crazyflie", "--uri",
+                   f"udp://127.0.0.1:{udp_port}", "--model", str(model_path), "--json"])
+        captured = capsys.readouterr()
+    finally:
+        vehicle.stop()
+    assert rc == 130 and "interrupted" in captured.err
+    summary = json.loads(captured.out.strip().splitlines()[-1])
+    assert summary["flights"] == 0 and summary["gestures"] >= 1  # the interrupted flight is not counted
+    events = [e for _, e in vehicle.events]
+    assert "land" in events and "landed" in events and not [e for e in events if e.startswith("link lost")]
+    assert not vehicle.motors_on and vehicle.position[2] < 0.02
