@@ -185,9 +185,13 @@ class _Ray:
     """Tasks on a Ray cluster: a private local one with `workers` CPUs, or an existing one at `address`."""
 
     def __init__(self, workers: int, address: str | None, runtime_env: dict | None = None):
-        if "ray" not in sys.modules and address is None:
-            # a private cluster binds to 127.0.0.1 only (Ray's default on Linux is the public interface)
+        if address is None:
+            # a private cluster binds to 127.0.0.1 only (Ray's default on Linux is the public interface);
+            # Ray reads this when imported, so one imported already is told directly
             os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
+            constants = sys.modules.get("ray._private.ray_constants")
+            if constants is not None and hasattr(constants, "ENABLE_RAY_CLUSTER"):
+                constants.ENABLE_RAY_CLUSTER = os.environ["RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"] not in ("0", "false")
         try:
             import ray
         except ImportError:
@@ -200,7 +204,7 @@ class _Ray:
 
                 # workers import what this process imports (as spawned pool workers do)
                 paths = [p for p in sys.path if p and os.path.isdir(p)]
-                ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False,
+                ray.init(address="local", num_cpus=workers, include_dashboard=False, log_to_driver=False,
                          object_store_memory=RAY_OBJECT_STORE, runtime_env=runtime_env,
                          job_config=JobConfig(code_search_path=paths))
             else:

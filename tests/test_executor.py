@@ -50,6 +50,12 @@ def ray_executor():
     """One local Ray cluster (2 CPUs, 127.0.0.1) started on the fly by the executor, for all Ray tests."""
     pytest.importorskip("ray")
     ex = Executor("ray", workers=2, progress=False)
+    saved = os.environ.get("RAY_ADDRESS")
+    os.environ["RAY_ADDRESS"] = "127.0.0.1:1"  # another cluster named: `ray` must still start its own
+    try:
+        assert ex.workers == 2
+    finally:
+        os.environ.pop("RAY_ADDRESS") if saved is None else os.environ.__setitem__("RAY_ADDRESS", saved)
     yield ex
     ex.close()
     import ray
@@ -107,7 +113,10 @@ def test_a_crashed_local_worker_is_replaced_and_its_task_retried(local2, tmp_pat
 def test_ray_matches_the_local_pool_and_retries(ray_executor, local2, tmp_path):
     tasks = _tasks(10, seed=7)
     local = local2.map(draw, tasks)
+    import ray
+
     assert ray_executor.workers == 2
+    assert {n["NodeManagerAddress"] for n in ray.nodes()} == {"127.0.0.1"}  # a private cluster
     assert _values(ray_executor.map(draw, tasks)) == _values(local)
     tasks[4]["once"] = str(tmp_path / "flaky")
     tasks[6].update(once=str(tmp_path / "crash"), crash=True)  # the Ray worker process dies
