@@ -38,8 +38,7 @@ class Compositor:
     def __init__(self, mode: str = "lighten", *, window_s: float | None = None, fps: float = 30.0,
                  blocks: int = 8, decay: float = 0.97, comet_s: float | None = None, bg_alpha: float = 0.05,
                  bg_every: int = 8, bg_margin: int = 6, fill_gaps: bool = False, gap_px: float = 4.0,
-                 max_gap_px: float | None = None, gap_width: int = 3, threshold: int = 40,
-                 background_frames: int | None = None):
+                 max_gap_px: float | None = None, gap_width: int = 3, threshold: int = 40):
         if mode not in MODES:
             raise InputError(f"composite mode must be one of {', '.join(MODES)}, got {mode!r}")
         if window_s is not None and not (window_s > 0 and fps > 0 and blocks >= 1):
@@ -137,7 +136,7 @@ class Compositor:
             self._last_led = None
             return
         lx, ly = loc[0] + X0, loc[1] + Y0
-        x0, y0, x1, y1 = max(lx - 8, 0), max(ly - 8, 0), min(lx + 9, w), min(ly + 9, h)
+        x0, y0, x1, y1 = max(lx - 8, X0), max(ly - 8, Y0), min(lx + 9, X1), min(ly + 9, Y1)  # gray is fresh here
         win = self._gray[y0:y1, x0:x1]
         m = cv2.moments(cv2.threshold(win, peak // 2, 255, cv2.THRESH_TOZERO)[1])
         cx, cy = (x0 + m["m10"] / m["m00"], y0 + m["m01"] / m["m00"]) if m["m00"] else (lx, ly)
