@@ -144,7 +144,8 @@ def _splat(frame: np.ndarray, paths: list[np.ndarray], bgr: np.ndarray, energy: 
     """Add lights that moved along pixel paths `paths` ((K,2) each) during the exposure to `frame`, in place.
 
     `energy` is the light's total signal (gain 1, 8-bit units) had it stood still on one core; spread along
-    its path it gets dimmer per pixel; `bgr` is its colour 0..1. Saturated pixels bloom into their neighbours and turn whiter.
+    its path it gets dimmer per pixel; `bgr` is its colour 0..1. Saturated pixels bloom into their
+    neighbours and turn whiter.
     """
     h, w = frame.shape[:2]
     pad = int(3 * halo_px + core_px) + 4
@@ -255,9 +256,10 @@ def render_frames(log: FlightLog, cam: Camera | None = None, *, scene: str = "ni
     """Yield the video frames of `log` as seen by `cam` (HxWx3 uint8 BGR, a new array each frame).
 
     noise: read noise (8-bit units at gain 1); gain: sensor gain (brightens signal and noise); shot: shot
-    noise scale; hot_pixels: per megapixel; led: the LED's signal at 6 m standing still for a 1/30 s exposure (255 = saturated);
-    moon: moon glow (None = the scene's default); stars: star density factor; codec_quality: JPEG-like
-    compression of every frame (None = none; a video file adds its own); bank: background frames drawn.
+    noise scale; hot_pixels: per megapixel; led: the LED's signal at 6 m standing still through a 1/30 s
+    exposure (255 = saturated); moon: moon glow (None = the scene's default); stars: star density factor;
+    codec_quality: JPEG-like compression of every frame (None = none; a video file adds its own);
+    distractor_kinds: which distractors to cycle through; bank: how many background frames to draw.
     Frame i shows the exposure that ends at start_s + i / fps.
     """
     cam = cam or Camera()

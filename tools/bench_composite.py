@@ -107,7 +107,7 @@ def run(seconds: float = 4.0, repeats: int = 3, in_memory: int = 40, codec: str 
     lighten_fps = _best(lambda: composite_all("lighten"), repeats)
     lighten_bg_fps = _best(lambda: composite_all("lighten-bg"), repeats)
     naive_fps = _best(lambda: (naive_lighten(frames), len(frames))[1], repeats)
-    del frames
+    frames.clear()  # free the in-memory frames before rendering
 
     cam = replace(Camera(), width=1280, height=720)
 
