@@ -41,7 +41,8 @@ class TaskFailure:
 
 
 class TaskFailed(RuntimeError):
-    """Raised by `Executor.map(..., failures="raise")`; `.failures` names them, `.results` keeps the rest."""
+    """A task failed twice (failures="raise"); `.failures` names them, `.results` holds what had finished
+    and was not yet handed out (None elsewhere)."""
 
     def __init__(self, failures: list[TaskFailure], results: list):
         self.failures, self.results = failures, results
@@ -360,6 +361,17 @@ class Executor:
 
 def _seed(spec):
     return spec.get("seed") if isinstance(spec, dict) else None
+
+
+def chunks(total: int, size: int, seed: int, **extra) -> list[dict]:
+    """Task specs that split `total` items into chunks of `size`: {seed, index, start, n, **extra}.
+
+    A chunk task seeds itself from (seed, index) and makes items start .. start + n - 1.
+    """
+    if total < 0 or size < 1:
+        raise InputError("chunks need total >= 0 and size >= 1")
+    return [{"seed": seed, "index": k, "start": a, "n": min(size, total - a), **extra}
+            for k, a in enumerate(range(0, total, size))]
 
 
 def stream(fn: Callable, specs: Iterable, executor: str | Executor = "local", workers: int = 1,

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from painter.errors import InputError
-from painter.executor import Executor, TaskFailed, TaskFailure, parse_spec, stream
+from painter.executor import Executor, TaskFailed, TaskFailure, chunks, parse_spec, stream
 
 TINY = {"width": 320, "height": 180}
 
@@ -73,6 +73,17 @@ def test_executor_specs_parse(spec, want):
 def test_bad_executor_specs_are_refused(spec):
     with pytest.raises(InputError, match="--executor"):
         Executor(spec)
+
+
+def test_chunks_cover_every_item_once():
+    for total, size in [(10, 4), (12, 4), (3, 8), (0, 2), (1, 1)]:
+        specs = chunks(total, size, seed=3, cond="train")
+        items = [i for c in specs for i in range(c["start"], c["start"] + c["n"])]
+        assert items == list(range(total)) and all(0 < c["n"] <= size for c in specs)
+        assert [c["index"] for c in specs] == list(range(len(specs)))
+        assert all(c["seed"] == 3 and c["cond"] == "train" for c in specs)
+    with pytest.raises(InputError):
+        chunks(5, 0, 1)
 
 
 def test_local_pool_keeps_task_order_and_matches_one_process(local2):
