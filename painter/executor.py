@@ -287,10 +287,10 @@ class Executor:
 
     def imap(self, fn: Callable, specs: Iterable, desc: str = "tasks", ahead: int | None = None,
              failures: str = "record") -> Iterator:
-        """Results of `fn(spec)` in task order, as soon as each is ready, with at most `ahead` tasks
+        """Results of `fn(spec)` in task order, each as soon as it and those before it are ready.
 
-        started beyond the one the caller waits for (default: twice the workers). A failed task yields a
-        `TaskFailure` (failures="record") or raises `TaskFailed` at once (failures="raise").
+        At most `ahead` tasks run beyond the one the caller waits for (default: twice the workers). A
+        failed task yields a `TaskFailure` (failures="record") or raises `TaskFailed` (failures="raise").
         """
         if failures not in ("record", "raise"):
             raise ValueError("failures must be 'record' or 'raise'")
@@ -332,9 +332,10 @@ class Executor:
             backend.cancel()
 
     def map(self, fn: Callable, specs: Iterable, desc: str = "tasks", failures: str = "record") -> list:
-        """`[fn(s) for s in specs]`, run in parallel. A task that failed twice is a `TaskFailure` in the
+        """`[fn(s) for s in specs]`, run in parallel, all tasks submitted at once.
 
-        list (failures="record"), or all tasks finish and then `TaskFailed` is raised (failures="raise").
+        A task that failed twice is a `TaskFailure` in the list (failures="record"), or all tasks finish
+        and then `TaskFailed` is raised (failures="raise").
         """
         specs = list(specs)
         out = list(self.imap(fn, specs, desc, ahead=max(1, len(specs))))
@@ -376,10 +377,10 @@ def chunks(total: int, size: int, seed: int, **extra) -> list[dict]:
 
 def stream(fn: Callable, specs: Iterable, executor: str | Executor = "local", workers: int = 1,
            desc: str = "tasks", ahead: int | None = None) -> Iterator:
-    """Stream `fn(spec)` results in task order while later tasks still run (e.g. rendered training
+    """`fn(spec)` results in task order while later tasks still run, e.g. training samples from Ray.
 
-    samples from Ray tasks into a training loop). Raises `TaskFailed` if a task fails twice. An executor
-    named by its spec is started here and closed when the stream ends.
+    Raises `TaskFailed` if a task fails twice. An executor named by its spec (local, ray, ray://HOST:PORT)
+    is started here and closed when the stream ends; an `Executor` given is left open.
     """
     own = not isinstance(executor, Executor)
     ex = Executor(executor, workers=workers) if own else executor

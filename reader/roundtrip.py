@@ -169,9 +169,9 @@ def _run(executor, fn, specs, desc: str) -> tuple[list, list]:
 def evaluate(trials: int = 20, letters: str = "ALL", gestures: str = "synthetic", conditions=None,
              negatives: int = 0, workers: int = 1, seed: int = 0, keep_images: bool = False,
              executor: str | Executor = "local", progress: bool = True) -> dict:
-    """Run the trials on `executor` (local, ray, ray://HOST:PORT, or an Executor) and aggregate the figures
+    """Run the trials on `executor` (local, ray, ray://HOST:PORT, or an Executor); aggregate every stage.
 
-    of every stage. Trials that failed twice are left out of the figures and listed under `failures`.
+    Trials that failed twice are left out of the figures and listed under `failures`.
     """
     t0 = time.time()
     cond = conditions.to_json() if isinstance(conditions, Conditions) else (conditions or Conditions().to_json())
