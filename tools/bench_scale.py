@@ -1,7 +1,7 @@
 """Benchmark the executor switch: the same round-trip evaluation on 1 and 2 workers, local and on Ray.
 
     .venv/bin/python tools/bench_scale.py [--trials 200] [--conditions datasets/conditions/default.json]
-                                          [--executors local,ray] [--json]
+                                          [--executors local,ray] [--repeats 1] [--json]
 
 For each executor and worker count: the start-up (processes or cluster, models loaded in every worker by
 a warm-up of 2 trials per worker), then the timed evaluation of `--trials` trials (seed 0, every symbol in
@@ -32,19 +32,21 @@ def noop(spec: dict) -> int:
     return spec["index"]
 
 
-def _run(spec: str, workers: int, trials: int, cond: Conditions, noops: int) -> dict:
+def _run(spec: str, workers: int, trials: int, cond: Conditions, noops: int, repeats: int) -> dict:
     t0 = time.perf_counter()
     with Executor(spec, workers=workers) as ex:
         evaluate(trials=2 * workers, conditions=cond, seed=1, executor=ex)  # start workers, load models
-        t1 = time.perf_counter()
-        res = evaluate(trials=trials, conditions=cond, seed=0, executor=ex)
-        t2 = time.perf_counter()
-        ex.map(noop, [{"index": i} for i in range(noops)], desc="no-op tasks")
-        t3 = time.perf_counter()
+        startup = time.perf_counter() - t0
+        run_s = noop_s = float("inf")
+        for _ in range(repeats):  # the fastest repeat: the least disturbed by other load on the machine
+            t1 = time.perf_counter()
+            res = evaluate(trials=trials, conditions=cond, seed=0, executor=ex)
+            t2 = time.perf_counter()
+            ex.map(noop, [{"index": i} for i in range(noops)], desc="no-op tasks")
+            run_s, noop_s = min(run_s, t2 - t1), min(noop_s, time.perf_counter() - t2)
         workers = ex.workers
-    run_s = t2 - t1
-    return {"executor": spec, "workers": workers, "startup_s": round(t1 - t0, 2), "run_s": round(run_s, 2),
-            "trials_per_s": round(trials / run_s, 3), "noop_ms": round(1000 * (t3 - t2) / max(1, noops), 3),
+    return {"executor": spec, "workers": workers, "startup_s": round(startup, 2), "run_s": round(run_s, 2),
+            "trials_per_s": round(trials / run_s, 3), "noop_ms": round(1000 * noop_s / max(1, noops), 3),
             "tasks_failed": res["summary"]["tasks_failed"], "_results": res["results"]}
 
 
@@ -54,10 +56,11 @@ def main(argv=None) -> int:
     ap.add_argument("--conditions", type=Path, default=ROOT / "datasets" / "conditions" / "default.json")
     ap.add_argument("--executors", default="local,ray", help="comma-separated: local, ray, ray://HOST:PORT")
     ap.add_argument("--noops", type=int, default=200, help="no-op tasks for the per-task overhead")
+    ap.add_argument("--repeats", type=int, default=1, help="timed runs per configuration; the fastest counts")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
     cond = Conditions.load(args.conditions)
-    runs = [_run(spec, w, args.trials, cond, args.noops) for spec in args.executors.split(",") for w in (1, 2)]
+    runs = [_run(spec, w, args.trials, cond, args.noops, max(1, args.repeats)) for spec in args.executors.split(",") for w in (1, 2)]
     identical = all(r["_results"] == runs[0]["_results"] for r in runs)
     by = {(r["executor"], w): r for r, w in zip(runs, [1, 2] * len(runs))}
     out = {"trials": args.trials, "conditions": str(args.conditions), "identical_results": identical,
