@@ -92,6 +92,37 @@ def augment(raw: torch.Tensor, dur: torch.Tensor, gen: torch.Generator):
     return network_input(x, dur, start, end)
 
 
+def _one_cycle(step: int, total: int, peak: float) -> float:
+    """Learning rate: linear warm-up over the first 30 % of steps, then cosine down to 1/100 of the peak."""
+    warm = max(1, int(0.3 * total))
+    if step < warm:
+        return peak * (0.04 + 0.96 * step / warm)
+    return peak * (0.01 + 0.99 * 0.5 * (1 + np.cos(np.pi * (step - warm) / max(1, total - warm))))
+
+
+class _AdamW:
+    """AdamW (Loshchilov & Hutter) in a few lines: `torch.optim` pulls in torch._dynamo, which costs tens of
+    seconds to import on a busy machine, longer than training a small gesture model."""
+
+    def __init__(self, params, betas=(0.9, 0.999), eps=1e-8, weight_decay=1e-2):
+        self.params, self.betas, self.eps, self.wd, self.t = params, betas, eps, weight_decay, 0
+        self.m = [torch.zeros_like(p) for p in params]
+        self.v = [torch.zeros_like(p) for p in params]
+
+    @torch.no_grad()
+    def step(self, lr: float) -> None:
+        self.t += 1
+        b1, b2 = self.betas
+        for p, m, v in zip(self.params, self.m, self.v):
+            if p.grad is None:
+                continue
+            p.mul_(1 - lr * self.wd)
+            m.mul_(b1).add_(p.grad, alpha=1 - b1)
+            v.mul_(b2).addcmul_(p.grad, p.grad, value=1 - b2)
+            denom = (v / (1 - b2 ** self.t)).sqrt_().add_(self.eps)
+            p.addcdiv_(m, denom, value=-lr / (1 - b1 ** self.t))
+
+
 def fit(raw: np.ndarray, dur: np.ndarray, y: np.ndarray, n_classes: int, weights: np.ndarray | None = None,
         epochs: int = 20, width: int = 64, seed: int = 0, batch: int = 128, progress=None) -> GestureNet:
     """Train a GestureNet with AdamW and a one-cycle schedule on augmented batches."""
@@ -101,8 +132,8 @@ def fit(raw: np.ndarray, dur: np.ndarray, y: np.ndarray, n_classes: int, weights
     raw_t, dur_t, y_t = torch.from_numpy(raw), torch.from_numpy(dur), torch.from_numpy(y.astype(np.int64))
     w_t = torch.ones(len(y)) if weights is None else torch.from_numpy(weights.astype(np.float32))
     steps = max(1, int(np.ceil(len(y) / batch)))
-    opt = torch.optim.AdamW(net.parameters(), lr=3e-3, weight_decay=1e-3)
-    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=3e-3, total_steps=epochs * steps)
+    opt = _AdamW(list(net.parameters()), weight_decay=1e-3)
+    total, step = epochs * steps, 0
     lossf = nn.CrossEntropyLoss(reduction="none", label_smoothing=0.05)
     net.train()
     for ep in range(epochs):
@@ -110,12 +141,12 @@ def fit(raw: np.ndarray, dur: np.ndarray, y: np.ndarray, n_classes: int, weights
         for k in range(steps):
             idx = order[k * batch:(k + 1) * batch]
             loss = lossf(net(augment(raw_t[idx], dur_t[idx], gen)), y_t[idx]).mean()
-            opt.zero_grad()
+            net.zero_grad(set_to_none=True)
             loss.backward()
-            opt.step()
-            sched.step()
+            opt.step(_one_cycle(step, total, 3e-3))
+            step += 1
         if progress:
-            progress(ep + 1, float(loss))
+            progress(ep + 1, float(loss.detach()))
     net.eval()
     return net
 

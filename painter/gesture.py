@@ -48,10 +48,14 @@ def feature_matrix(recs) -> np.ndarray:
 
 # ----------------------------------------------------------------------------- the paper's protocol
 
-def paper_protocol(recs, seed: int = 0, test_size: float = 0.4, n_jobs: int = 1) -> dict:
+PAPER_GRID = {"n_estimators": [50, 100, 200, 300], "max_depth": [2, 3, 4, 6]}
+
+
+def paper_protocol(recs, seed: int = 0, test_size: float = 0.4, n_jobs: int = 1, grid: dict | None = None) -> dict:
     """The paper's experiment: stratified 60/40 split, StandardScaler + random forest grid-searched over
     50/100/200/300 trees and depth 2/3/4/6 with 5-fold stratified CV; test accuracy, weighted P/R.
 
+    `grid` replaces the paper's grid (for quick checks only).
     A class with fewer than 2 recordings cannot be split by stratification (one recording cannot be in both
     train and test), so it is left out and named under `excluded`; CV uses min(5, smallest train class) folds.
     """
@@ -73,7 +77,7 @@ def paper_protocol(recs, seed: int = 0, test_size: float = 0.4, n_jobs: int = 1)
     if folds < 2:
         raise InputError("too few recordings per symbol for cross-validation")
     pipe = Pipeline([("scale", StandardScaler()), ("rf", RandomForestClassifier(random_state=seed))])
-    grid = GridSearchCV(pipe, {"rf__n_estimators": [50, 100, 200, 300], "rf__max_depth": [2, 3, 4, 6]},
+    grid = GridSearchCV(pipe, {f"rf__{k}": v for k, v in (grid or PAPER_GRID).items()},
                         cv=StratifiedKFold(folds, shuffle=True, random_state=seed), n_jobs=n_jobs)
     grid.fit(Xtr, ytr)
     pred = grid.predict(Xte)

@@ -300,7 +300,7 @@ def simulate_non_gesture(kind: str, user: GloveUser, rng: np.random.Generator, s
         pts = rng.uniform(-0.5, 0.5, (k, 2)) * user.size_m * rng.uniform(0.5, 1.5)
         xyz = hand_trajectory([np.vstack([[0, 0], pts]) if rng.random() < 0.5 else pts], user, rng)
     elif kind == "half":
-        full = hand_trajectory(letterform(str(rng.choice(symbols)), user, rng), user, rng)
+        full = hand_trajectory(letterform(str(rng.choice(list(symbols))), user, rng), user, rng)
         keep = rng.uniform(0.3, 0.6)
         xyz = full[: max(int(keep * len(full)), 20)] if rng.random() < 0.7 else full[-max(int(keep * len(full)), 20):]
     elif kind == "still":

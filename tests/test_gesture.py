@@ -1,0 +1,122 @@
+"""Gesture recognition: the paper's features and protocol, rf and strong models, rejection, saving, the CLI."""
+import json
+import pickle
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from painter import glyphs as G
+from painter.errors import InputError
+from painter.gesture import (REJECT, GestureModel, default_model, evaluate, paper_features, paper_protocol,
+                             train_rf, train_strong)
+from painter.glove import ImuRecording, load_folder
+from painter.glovesim import random_user, simulate_gesture, synthetic_dataset, synthetic_non_gestures
+
+DL = [sys.executable, "-m", "reader.cli"]
+
+
+def test_paper_features_are_window_means_of_the_smoothed_signal():
+    const = np.tile([0.1, -0.2, 0.9], (57, 1))
+    f = paper_features(ImuRecording(accel=const))
+    assert f.shape == (30,)
+    np.testing.assert_allclose(f.reshape(3, 10), np.repeat(const[:1].T, 10, axis=1), atol=1e-9)
+    ramp = np.column_stack([np.arange(100.0), -np.arange(100.0), np.zeros(100)]) / 100
+    f = paper_features(ramp).reshape(3, 10)  # a low-pass leaves a ramp alone: means of 10-sample windows
+    np.testing.assert_allclose(f[0], (np.arange(10) * 10 + 4.5) / 100, atol=1e-3)
+    np.testing.assert_allclose(f[1], -f[0], atol=1e-9)
+    with pytest.raises(InputError):
+        paper_features(np.zeros((9, 3)))
+
+
+def test_paper_protocol_on_the_shared_recordings(recordings_dir):
+    # the paper's grid takes a minute on a busy machine; `gesture paper` and the benchmark run it in full
+    res = paper_protocol(load_folder(recordings_dir), seed=0, grid={"n_estimators": [50, 100], "max_depth": [2, 3]})
+    assert res["excluded"] == {"J": 1}  # one recording cannot be both trained and tested on
+    assert res["classes"] == ["K", "L", "O", "S"] and res["n_train"] + res["n_test"] == 48
+    assert res["n_test"] == 20 and np.array(res["confusion"]).sum() == 20
+    assert res["best_params"]["n_estimators"] in (50, 100) and res["best_params"]["max_depth"] in (2, 3)
+    assert res["accuracy"] >= 0.9 and res["recall"] == pytest.approx(res["accuracy"])
+
+
+@pytest.fixture(scope="module")
+def small_sets():
+    train = synthetic_dataset("SOL", users=12, per_user=2, seed=1)
+    test = synthetic_dataset("SOL", users=4, per_user=2, seed=99)  # users never seen in training
+    neg = synthetic_non_gestures(24, seed=5, symbols="SOL")
+    return train, test, neg
+
+
+def test_rf_learns_simulated_users_and_rejects_non_gestures(small_sets):
+    train, test, neg = small_sets
+    model = train_rf(train, negatives=neg, n_estimators=60)
+    assert REJECT in model.classes and 0 < model.threshold < 1
+    res = evaluate(model, test)
+    assert res["accuracy"] > 0.6 and res["n"] == len(test)  # chance is 1/3
+    assert sum(res["confusion"]["S"].values()) == 8
+    new_neg = synthetic_non_gestures(40, seed=77, symbols="SOL")
+    rejected = np.mean([lab == REJECT for lab, _ in model.predict(new_neg)])
+    assert rejected > res["rejected"] / res["n"]
+
+
+def test_strong_model_trains_in_seconds_and_round_trips_without_pickle(small_sets, tmp_path):
+    train, test, neg = small_sets
+    model = train_strong(train, negatives=neg, epochs=30, width=16, seed=0)
+    assert model.kind == "strong" and model.classes[-1] == REJECT
+    res = evaluate(model, test)
+    assert res["accuracy"] > 0.6
+    rejected = np.mean([lab == REJECT for lab, _ in model.predict(synthetic_non_gestures(40, seed=77, symbols="SOL"))])
+    assert rejected > res["rejected"] / res["n"]
+    path = model.save(tmp_path / "g.safetensors")
+    assert path.read_bytes()[8:9] == b"{"  # safetensors: 8-byte length, then a JSON header
+    card = json.loads((tmp_path / "g.json").read_text())
+    assert card["kind"] == "strong" and card["classes"] == model.classes
+    back = GestureModel.load(path)
+    a, b = back.predict(test[:5]), model.predict(test[:5])
+    assert [x for x, _ in a] == [x for x, _ in b]
+    np.testing.assert_allclose([c for _, c in a], [c for _, c in b], rtol=1e-5)
+    assert GestureModel.load(tmp_path / "g.json").classes == model.classes  # the card points at its model
+
+
+def test_pickle_and_garbage_model_files_are_refused(tmp_path):
+    (tmp_path / "m.pkl").write_bytes(pickle.dumps({"a": 1}))
+    with pytest.raises(InputError, match="m.pkl"):
+        GestureModel.load(tmp_path / "m.pkl")
+    with pytest.raises(InputError, match="no such"):
+        GestureModel.load(tmp_path / "none.skops")
+
+
+def test_shipped_model_knows_every_symbol_and_reads_a_simulated_sos():
+    model = default_model()
+    assert set(model.symbols) == set(G.SYMBOLS)
+    rng = np.random.default_rng(0)
+    hits = 0
+    for _ in range(3):
+        user = random_user(rng)
+        hits += [lab for lab, _ in model.predict([simulate_gesture(s, user, rng) for s in "SOS"])] == list("SOS")
+    assert hits >= 2
+
+
+def test_cli_synth_train_eval_classify(tmp_path):
+    out = tmp_path / "sim"
+    r = subprocess.run(DL + ["gesture", "synth", "--letters", "SO", "--users", "3", "--per-user", "2", "--out", out,
+                             "--seed", "2", "--json"], capture_output=True, text=True, check=True)
+    assert json.loads(r.stdout)["files"] == 12
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert len(manifest["users"]) == 3 and len(manifest["users"][0]["files"]) == 4
+    assert sorted(p.name for p in out.glob("S_*.csv"))[:2] == ["S_1.csv", "S_2.csv"]
+    model = tmp_path / "m.skops"
+    subprocess.run(DL + ["gesture", "train", "--out", model, "--synthetic-users", "6", "--letters", "SO",
+                         "--negatives", "30"], capture_output=True, text=True, check=True)
+    r = subprocess.run(DL + ["gesture", "eval", "--model", model, "--data", out, "--json"],
+                       capture_output=True, text=True, check=True)
+    res = json.loads(r.stdout)
+    assert {"accuracy", "n", "rejected", "per_class", "confusion"} <= set(res) and res["n"] == 12
+    files = sorted(out.glob("*.csv"))[:3]
+    r = subprocess.run(DL + ["gesture", "classify", "--model", model, *files], capture_output=True, text=True,
+                       check=True)
+    assert len(r.stdout.split()) == 3 and set(r.stdout.split()) <= {"S", "O", REJECT}
+    r = subprocess.run(DL + ["gesture", "eval", "--model", model, "--data", tmp_path / "nothing"],
+                       capture_output=True, text=True)
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
