@@ -1,0 +1,129 @@
+#!/usr/bin/env python3
+"""Benchmark the glove gesture recognition: prints the table issue 3 asks for (and `--json`).
+
+    .venv/bin/python tools/bench_gesture.py [--users 100] [--epochs 15] [--repeats 3] [--seed 0] [--json]
+
+Rows: the paper's protocol on the shared recordings; a strong model trained on simulated users only and
+tested on the shared real recordings (sim-to-real); one-shot and three-shot adaptation (recordings 1, or
+1-3, of each letter plus simulated users; tested on the other shared recordings) beside the 1-nearest-
+neighbour baseline on the 30 paper features; accuracy on simulated users left out of training (SKOLJ, and
+all symbols with the shipped model); rejection of simulated non-gestures and false rejections of real
+letters; milliseconds per gesture. Timings on a shared machine are inflated.
+"""
+import argparse
+import json
+import re
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from painter import glyphs as G  # noqa: E402
+from painter.gesture import (REJECT, default_model, evaluate, feature_matrix, paper_protocol,  # noqa: E402
+                             train_strong)
+from painter.glove import load_folder  # noqa: E402
+from painter.glovesim import synthetic_dataset, synthetic_non_gestures  # noqa: E402
+
+REAL = ROOT.parent / "shared" / "data" / "dronelight-glove" / "recordings"
+TARGETS = {"paper protocol": 0.98, "sim-to-real SKOLJ": 0.90, "one-shot + sim": 0.95,
+           "left-out sim users ALL": 0.97, "ms per gesture": 1.0}
+
+
+def _number(rec) -> int:
+    m = re.search(r"_(\d+)\.csv$", rec.source)
+    return int(m.group(1)) if m else 0
+
+
+def one_nn(train, test) -> float:
+    """The simplest baseline: 1-nearest-neighbour on the paper's 30 features."""
+    from sklearn.neighbors import KNeighborsClassifier
+
+    knn = KNeighborsClassifier(1).fit(feature_matrix(train), [r.label for r in train])
+    return float(np.mean(knn.predict(feature_matrix(test)) == np.array([r.label for r in test])))
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--users", type=int, default=100, help="simulated users for training")
+    ap.add_argument("--epochs", type=int, default=15)
+    ap.add_argument("--repeats", type=int, default=3, help="seeds of the paper protocol")
+    ap.add_argument("--data", type=Path, default=REAL)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args()
+    log = (lambda *a: None) if args.json else (lambda *a: print(*a, file=sys.stderr, flush=True))
+    real = load_folder(args.data)
+    skolj = sorted({r.label for r in real})
+    rows = {}
+
+    log("paper protocol ...")
+    runs = [paper_protocol(real, seed=args.seed + k) for k in range(args.repeats)]
+    rows["paper protocol"] = {"value": float(np.mean([r["accuracy"] for r in runs])),
+                              "min": float(np.min([r["accuracy"] for r in runs])),
+                              "n_test": runs[0]["n_test"], "excluded": runs[0]["excluded"]}
+
+    log("simulating users ...")
+    sim = synthetic_dataset(skolj, args.users, 2, seed=args.seed + 1)
+    neg = synthetic_non_gestures(len(sim) // 4, seed=args.seed + 2, symbols=skolj)
+    held_sim = synthetic_dataset(skolj, 20, 2, seed=args.seed + 1000)
+    held_neg = synthetic_non_gestures(200, seed=args.seed + 1001, symbols=skolj)
+
+    log("sim-to-real ...")
+    m_sim = train_strong(sim, negatives=neg, epochs=args.epochs, seed=args.seed)
+    rows["sim-to-real SKOLJ"] = {"value": evaluate(m_sim, real)["accuracy"], "n": len(real)}
+    rows["left-out sim users SKOLJ"] = {"value": evaluate(m_sim, held_sim)["accuracy"], "n": len(held_sim)}
+
+    for shots, name in ((1, "one-shot"), (3, "three-shot")):
+        log(f"{name} ...")
+        train = [r for r in real if _number(r) <= shots]
+        test = [r for r in real if _number(r) > shots]
+        m = train_strong(sim + train, negatives=neg, epochs=args.epochs, seed=args.seed, real_weight=30.0)
+        res = evaluate(m, test)
+        rows[f"{name} + sim"] = {"value": res["accuracy"], "n": len(test), "rejected": res["rejected"]}
+        rows[f"{name} 1-NN baseline"] = {"value": one_nn(train, test), "n": len(test)}
+        if shots == 1:
+            m_one = m
+
+    log("all symbols, shipped model ...")
+    shipped = default_model()
+    held_all = synthetic_dataset(G.SYMBOLS, 5, 1, seed=args.seed + 2000)
+    rows["left-out sim users ALL"] = {"value": evaluate(shipped, held_all)["accuracy"], "n": len(held_all)}
+    rows["shipped model on shared real"] = {"value": evaluate(shipped, real)["accuracy"], "n": len(real),
+                                            "note": "trained on these recordings too"}
+
+    for label, model in (("sim-only", m_sim), ("one-shot", m_one)):
+        rej = np.mean([lab == REJECT for lab, _ in model.predict(held_neg)])
+        false_rej = np.mean([lab == REJECT for lab, _ in model.predict(real)])
+        rows[f"non-gestures rejected ({label})"] = {"value": float(rej), "n": len(held_neg)}
+        rows[f"real letters falsely rejected ({label})"] = {"value": float(false_rej), "n": len(real)}
+
+    batch = held_all[:100]
+    shipped.predict(batch[:4])
+    t = time.perf_counter()
+    for _ in range(3):
+        shipped.predict(batch)
+    rows["ms per gesture"] = {"value": (time.perf_counter() - t) / (3 * len(batch)) * 1000, "n": len(batch),
+                              "note": "shipped strong model, batches of 100"}
+    t = time.perf_counter()
+    for r in batch[:20]:
+        shipped.predict([r])
+    rows["ms per gesture (one at a time)"] = {"value": (time.perf_counter() - t) / 20 * 1000, "n": 20}
+
+    result = {"rows": rows, "targets": TARGETS, "users": args.users, "epochs": args.epochs, "seed": args.seed}
+    if args.json:
+        print(json.dumps(result))
+        return 0
+    print(f"{'measure':44s} {'value':>8s} {'target':>8s}  n")
+    for name, row in rows.items():
+        tgt = TARGETS.get(name)
+        print(f"{name:44s} {row['value']:8.3f} {'' if tgt is None else ('<= ' if 'ms' in name else '>= ') + str(tgt):>8s}"
+              f"  {row.get('n', row.get('n_test', ''))}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
