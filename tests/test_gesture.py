@@ -1,8 +1,6 @@
 """Gesture recognition: the paper's features and protocol, rf and strong models, rejection, saving, the CLI."""
 import json
 import pickle
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -13,9 +11,6 @@ from painter.gesture import (REJECT, GestureModel, default_model, evaluate, pape
                              train_rf, train_strong)
 from painter.glove import ImuRecording, load_folder
 from painter.glovesim import random_user, simulate_gesture, synthetic_dataset, synthetic_non_gestures
-
-DL = [sys.executable, "-m", "reader.cli"]
-
 
 def test_paper_features_are_window_means_of_the_smoothed_signal():
     const = np.tile([0.1, -0.2, 0.9], (57, 1))
@@ -98,25 +93,31 @@ def test_shipped_model_knows_every_symbol_and_reads_a_simulated_sos():
     assert hits >= 2
 
 
-def test_cli_synth_train_eval_classify(tmp_path):
+def test_cli_synth_train_eval_classify(tmp_path, capsys):
+    from reader.cli import main  # in-process: one torch import for all the commands
+
+    def run(*args):
+        rc = main([str(a) for a in args])
+        out, err = capsys.readouterr()
+        return rc, out, err
+
     out = tmp_path / "sim"
-    r = subprocess.run(DL + ["gesture", "synth", "--letters", "SO", "--users", "3", "--per-user", "2", "--out", out,
-                             "--seed", "2", "--json"], capture_output=True, text=True, check=True)
-    assert json.loads(r.stdout)["files"] == 12
+    rc, stdout, _ = run("gesture", "synth", "--letters", "SO", "--users", "3", "--per-user", "2", "--out", out,
+                        "--seed", "2", "--json")
+    assert rc == 0 and json.loads(stdout)["files"] == 12
     manifest = json.loads((out / "manifest.json").read_text())
     assert len(manifest["users"]) == 3 and len(manifest["users"][0]["files"]) == 4
     assert sorted(p.name for p in out.glob("S_*.csv"))[:2] == ["S_1.csv", "S_2.csv"]
     model = tmp_path / "m.skops"
-    subprocess.run(DL + ["gesture", "train", "--out", model, "--synthetic-users", "6", "--letters", "SO",
-                         "--negatives", "30"], capture_output=True, text=True, check=True)
-    r = subprocess.run(DL + ["gesture", "eval", "--model", model, "--data", out, "--json"],
-                       capture_output=True, text=True, check=True)
-    res = json.loads(r.stdout)
-    assert {"accuracy", "n", "rejected", "per_class", "confusion"} <= set(res) and res["n"] == 12
+    assert run("gesture", "train", "--out", model, "--synthetic-users", "6", "--letters", "SO",
+               "--negatives", "30")[0] == 0
+    rc, stdout, _ = run("gesture", "eval", "--model", model, "--data", out, "--json")
+    res = json.loads(stdout)
+    assert rc == 0 and {"accuracy", "n", "rejected", "per_class", "confusion"} <= set(res) and res["n"] == 12
     files = sorted(out.glob("*.csv"))[:3]
-    r = subprocess.run(DL + ["gesture", "classify", "--model", model, *files], capture_output=True, text=True,
-                       check=True)
-    assert len(r.stdout.split()) == 3 and set(r.stdout.split()) <= {"S", "O", REJECT}
-    r = subprocess.run(DL + ["gesture", "eval", "--model", model, "--data", tmp_path / "nothing"],
-                       capture_output=True, text=True)
-    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
+    rc, stdout, _ = run("gesture", "classify", "--model", model, *files)
+    assert rc == 0 and len(stdout.split()) == 3 and set(stdout.split()) <= {"S", "O", REJECT}
+    rc, _, err = run("gesture", "eval", "--model", model, "--data", tmp_path / "nothing")
+    assert rc == 2 and len(err.strip().splitlines()) == 1
+    rc, _, err = run("gesture", "synth", "--users", "0", "--out", tmp_path / "x")
+    assert rc == 2 and "--users" in err
