@@ -109,6 +109,7 @@ class GestureModel:
         self.threshold = float(threshold)
         self.card = card or {}
         self.kind = kind
+        self.exemplars = None  # strong models: (paper features, labels, distance scale) of real recordings
 
     @property
     def pipeline(self):  # the name the first version used
@@ -125,19 +126,54 @@ class GestureModel:
         if not recs:
             return np.zeros((0, len(self.classes)))
         if self.kind == "strong":
+            import torch
+
             from . import gestnet
-            return gestnet.predict_proba(self.estimator, recs)
+            threads = torch.get_num_threads()
+            if len(recs) < 16:  # one gesture at a time: threads cost more than they give
+                torch.set_num_threads(1)
+            try:
+                proba = gestnet.predict_proba(self.estimator, recs)
+            finally:
+                torch.set_num_threads(threads)
+            return self._exemplar_boost(proba, recs) if self.exemplars is not None else proba
         return self.estimator.predict_proba(feature_matrix(recs))
+
+    #: how strongly a gesture right on one of the user's own recordings is pulled to its symbol
+    EXEMPLAR_GAIN = 100.0
+
+    def _exemplar_boost(self, proba: np.ndarray, recs) -> np.ndarray:
+        """Pull each gesture toward the symbols of the user's own recordings it lies close to (paper features):
+        p_c * (1 + gain * exp(-(d_c / scale)^2)), d_c the distance to the nearest recording of symbol c."""
+        out = proba * (1 + self.EXEMPLAR_GAIN * self._exemplar_kernel(recs))
+        return out / out.sum(axis=1, keepdims=True)
+
+    def _exemplar_kernel(self, recs) -> np.ndarray:
+        """exp(-(d_c / scale)^2) per gesture and class: 1 on one of the user's recordings of c, 0 far away."""
+        k = np.zeros((len(recs), len(self.classes)))
+        if self.exemplars is None:
+            return k
+        feats, labels, scale = self.exemplars
+        X = feature_matrix(recs)
+        d = np.linalg.norm(X[:, None, :] - feats[None, :, :], axis=2)
+        for j, c in enumerate(self.classes):
+            mask = labels == c
+            if mask.any():
+                k[:, j] = np.exp(-(d[:, mask].min(axis=1) / scale) ** 2)
+        return k
 
     def predict(self, recs) -> list[tuple[str, float]]:
         """(label or '-', confidence) for each recording; '-' when it is not a gesture or too unsure."""
+        recs = list(recs)
         proba = self.predict_proba(recs)
+        near = self._exemplar_kernel(recs) if self.kind == "strong" else np.zeros_like(proba)
         sym = np.array([c != REJECT for c in self.classes])
         out = []
-        for p in proba:
+        for p, kern in zip(proba, near):
             k = int(np.argmax(p))
             best = int(np.flatnonzero(sym)[np.argmax(p[sym])])
-            if self.classes[k] == REJECT or p[best] < self.threshold:
+            # unsure, unless it is close to one of the user's own recordings of that symbol
+            if self.classes[k] == REJECT or (p[best] < self.threshold and kern[best] < 0.05):
                 out.append((REJECT, float(p[k])))
             else:
                 out.append((self.classes[best], float(p[best])))
@@ -150,6 +186,10 @@ class GestureModel:
         if self.kind == "strong":
             from safetensors.torch import save as st_save
             state = {k: v.contiguous() for k, v in self.estimator.state_dict().items()}
+            if self.exemplars is not None:
+                import torch
+                state["exemplar_features"] = torch.from_numpy(np.ascontiguousarray(self.exemplars[0], np.float32))
+                card.update(exemplar_labels=[str(x) for x in self.exemplars[1]], exemplar_scale=self.exemplars[2])
             atomic_write_bytes(path, st_save(state, metadata={"card": json.dumps(card)}))
         else:
             import skops.io as sio
@@ -205,11 +245,15 @@ def _load_strong(path: Path) -> GestureModel:
     try:
         classes = card["classes"]
         net = gestnet.GestureNet(len(classes), int(card.get("width", 64)))
+        feats = state.pop("exemplar_features", None)
         net.load_state_dict(state)
     except (KeyError, RuntimeError, TypeError) as e:
         raise InputError(f"{path}: safetensors file is not a strong gesture model ({e.__class__.__name__})") from None
     net.eval()
-    return GestureModel(net, classes, card.get("threshold", 0.0), card, "strong")
+    model = GestureModel(net, classes, card.get("threshold", 0.0), card, "strong")
+    if feats is not None and len(card.get("exemplar_labels", [])) == len(feats):
+        model.exemplars = (feats.numpy().astype(float), np.array(card["exemplar_labels"]), float(card["exemplar_scale"]))
+    return model
 
 
 def _calibrate(proba: np.ndarray, classes: list[str], y_true: np.ndarray, frr: float) -> float:
@@ -276,7 +320,21 @@ def train_strong(recs, seed: int = 0, negatives=(), epochs: int = 20, width: int
     card = dict(card or {}, model="strong", width=width, epochs=epochs, n_train=int(tr.sum()),
                 n_negatives=len(negatives), n_real=int(real.sum()), real_weight=real_weight,
                 val_accuracy=val_acc, calibration=f"10% held out, false rejection {frr}")
-    return GestureModel(net, classes, threshold, card, "strong")
+    model = GestureModel(net, classes, threshold, card, "strong")
+    model.exemplars = _exemplars([r for r, is_real in zip(X, real) if is_real and r.label != REJECT])
+    return model
+
+
+def _exemplars(recs):
+    """The user's own recordings as exemplars: paper features, labels, and a distance scale (half the median
+    distance from a recording to the nearest recording of another symbol)."""
+    if len({r.label for r in recs}) < 2:
+        return None
+    feats = feature_matrix(recs)
+    labels = np.array([r.label for r in recs])
+    d = np.linalg.norm(feats[:, None] - feats[None], axis=2)
+    other = np.where(labels[:, None] != labels[None, :], d, np.inf).min(axis=1)
+    return feats, labels, float(0.5 * np.median(other))
 
 
 def train(recs, model: str = "strong", seed: int = 0, negatives=(), **kw) -> GestureModel:

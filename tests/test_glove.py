@@ -104,7 +104,8 @@ def test_parse_line_units_and_garbage():
 
 def _lines_for(rec, flex=None, pad=25):
     counts = rec.to_raw_counts()
-    rest = np.tile(counts[:1], (pad, 1))
+    g = rec.accel.mean(axis=0)
+    rest = np.tile(np.round(g / np.linalg.norm(g) * 16384).astype(int), (pad, 1))  # the hand at rest: 1 g
     rows = [(r, 100) for r in rest] + [(r, 900) for r in counts] + [(r, 100) for r in rest]
     return [",".join(map(str, r)) + (f",{fx}" if flex else "") for r, fx in rows]
 
