@@ -27,18 +27,14 @@ def foreground(img: np.ndarray) -> np.ndarray:
     return np.clip(gray - bg, 0, 1)
 
 
-def _is_streak(comp_mask: np.ndarray, touches_border: bool, frame_size: int) -> bool:
-    """A long, thin, straight component that crosses the frame: a passing light, not a painted symbol."""
-    ys, xs = np.nonzero(comp_mask)
-    if len(xs) < 20:
-        return False
-    pts = np.column_stack([xs, ys]).astype(np.float32)
-    pts -= pts.mean(axis=0)
-    ev = np.linalg.eigvalsh(np.cov(pts.T))
-    length = 4 * np.sqrt(max(ev[1], 1e-6))
-    width = 4 * np.sqrt(max(ev[0], 1e-6))
-    straight = width < 0.08 * length
-    return straight and (touches_border or length > 0.7 * frame_size)
+def _straightness(comp_mask: np.ndarray) -> tuple[bool, float]:
+    """Whether a component is a long narrow bar (a line, or the parallel lines of headlights), and its length."""
+    pts = cv2.findNonZero(comp_mask.astype(np.uint8))
+    if pts is None or len(pts) < 20:
+        return False, 0.0
+    (_, _), (a, b), _ = cv2.minAreaRect(pts)
+    length, width = max(a, b), max(1.0, min(a, b))
+    return bool(length >= 4.5 * width), float(length)
 
 
 def locate(img: np.ndarray, threshold: float | None = None, fg: np.ndarray | None = None
@@ -46,7 +42,9 @@ def locate(img: np.ndarray, threshold: float | None = None, fg: np.ndarray | Non
     """Bounding box [x, y, w, h] of the painted trail, or None when nothing is painted."""
     fg = foreground(img) if fg is None else fg
     if threshold is None:
-        threshold = float(np.clip(0.5 * np.percentile(fg[::2, ::2], 99.9), 0.12, 0.25))
+        sub = fg[::2, ::2]
+        floor = max(0.08, 6 * float(np.median(sub)))  # well above the noise haze
+        threshold = float(np.clip(0.5 * np.percentile(sub, 99.9), min(floor, 0.25), 0.25))
     mask = (fg > threshold).astype(np.uint8)
     mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, np.ones((2, 2), np.uint8))
     joined = cv2.dilate(mask, np.ones((5, 5), np.uint8))  # a dashed or broken trail is one piece
@@ -59,20 +57,22 @@ def locate(img: np.ndarray, threshold: float | None = None, fg: np.ndarray | Non
         if lit < 20 or max(w, h) < 14:  # stars, hot pixels, specks
             continue
         border = x <= 1 or y <= 1 or x + w >= W - 1 or y + h >= H - 1
-        if _is_streak(labels[y:y + h, x:x + w] == k, border, max(H, W)):
+        straight, length = _straightness(labels[y:y + h, x:x + w] == k)
+        if straight and (border or length > 0.7 * max(H, W)):  # a light that crossed the frame
             continue
-        keep.append((x, y, w, h, lit))
+        keep.append((x, y, w, h, lit, straight))
     if not keep:
         return None
-    # the symbol is the largest component and the non-compact pieces close to it (a broken trail)
-    keep.sort(key=lambda r: -r[4])
-    x, y, w, h, _ = keep[0]
+    # the symbol is the largest component (a curved one before a straight line, which may be a passing
+    # light) and the non-compact pieces close to it (a broken trail)
+    keep.sort(key=lambda r: (r[5], -r[4]))
+    x, y, w, h = keep[0][:4]
     box = [x, y, x + w, y + h]
     size = max(w, h)
     changed = True
     while changed:
         changed = False
-        for (a, b, c, d, _) in keep:
+        for (a, b, c, d, _, straight) in keep:
             inside = a >= box[0] and b >= box[1] and a + c <= box[2] and b + d <= box[3]
             if inside:
                 continue
@@ -80,7 +80,7 @@ def locate(img: np.ndarray, threshold: float | None = None, fg: np.ndarray | Non
             near = (a < box[2] + 0.5 * size and a + c > box[0] - 0.5 * size
                     and b < box[3] + 0.5 * size and b + d > box[1] - 0.5 * size)
             compact = max(c, d) < 0.3 * size
-            if overlap or (near and not compact):
+            if overlap or (near and not compact and not straight):
                 box = [min(box[0], a), min(box[1], b), max(box[2], a + c), max(box[3], b + d)]
                 size = max(box[2] - box[0], box[3] - box[1])
                 changed = True
