@@ -36,6 +36,7 @@ def register(sub) -> None:
     p.add_argument("--samples", type=int, default=1000, help="training samples per class")
     p.add_argument("--epochs", type=int, default=10)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--threads", type=int, default=2, help="torch threads (1 is faster on a busy machine)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_train_reader)
 
@@ -108,10 +109,10 @@ def cmd_watch(args) -> int:
 def cmd_train_reader(args) -> int:
     from ..train import train_reader
 
-    if args.samples < 1 or args.epochs < 1:
-        raise InputError("--samples and --epochs must be >= 1")
-    card = train_reader(args.out, args.samples, args.epochs, args.seed, progress=not args.json,
-                        command="dronelight " + shlex.join(sys.argv[1:]))
+    if args.samples < 1 or args.epochs < 1 or args.threads < 1:
+        raise InputError("--samples, --epochs and --threads must be >= 1")
+    card = train_reader(args.out, args.samples, args.epochs, args.seed, progress=True,
+                        command="dronelight " + shlex.join(sys.argv[1:]), threads=args.threads)
     emit_json(card) if args.json else info(json.dumps(card["scores"]))
     return 0
 
