@@ -88,9 +88,13 @@ class ImuRecording:
 
 
 def label_from_name(path) -> str | None:
-    """`s_3.csv` -> 'S': the letter before the underscore, upper-cased (the case in the paper's names means nothing)."""
+    """`s_3.csv` -> 'S': the symbol before the underscore, upper-cased (the case in the paper's names means
+    nothing); `heart_2.csv` -> 'heart'."""
     m = _NAME.match(Path(path).stem)
-    return m.group(1).upper() if m else None
+    if not m:
+        return None
+    name = m.group(1)
+    return name.lower() if name.lower() in ("heart", "arrow") else name.upper()  # the signs keep their names
 
 
 def parse_recording_csv(text: str, source: str = "recording") -> np.ndarray:

@@ -71,9 +71,12 @@ def test_simulated_gesture_is_physical_and_round_trips_the_paper_format(tmp_path
         np.testing.assert_array_equal(load_recording(tmp_path / "S_1.csv").accel, rec.accel)
 
 
-def test_simulator_draws_every_symbol_and_users_differ():
+def test_simulator_draws_every_symbol_and_users_differ(tmp_path):
     recs = synthetic_dataset(G.SYMBOLS, users=1, per_user=1, seed=3)
     assert [r.label for r in recs] == list(G.SYMBOLS)
+    for r in recs:  # every symbol survives the paper's file naming
+        write_recording(tmp_path / f"{r.label}_1.csv", r)
+    assert sorted(r.label for r in load_folder(tmp_path)) == sorted(G.SYMBOLS)
     a, b = synthetic_dataset("O", users=2, per_user=1, seed=5)
     assert not np.allclose(a.accel.mean(axis=0), b.accel.mean(axis=0), atol=0.02)  # glove fit, hand pose
     # the same seed gives the same data
