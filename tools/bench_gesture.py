@@ -81,9 +81,12 @@ def main() -> int:
         log(f"{name} ...")
         train = [r for r in real if _number(r) <= shots]
         test = [r for r in real if _number(r) > shots]
-        m = train_strong(sim + train, negatives=neg, epochs=args.epochs, seed=args.seed, real_weight=30.0)
+        m = train_strong(sim + train, negatives=neg, epochs=args.epochs, seed=args.seed, real_weight=100.0)
         res = evaluate(m, test)
         rows[f"{name} + sim"] = {"value": res["accuracy"], "n": len(test), "rejected": res["rejected"]}
+        threshold, m.threshold = m.threshold, 0.0
+        rows[f"{name} + sim, no threshold"] = {"value": evaluate(m, test)["accuracy"], "n": len(test)}
+        m.threshold = threshold
         rows[f"{name} 1-NN baseline"] = {"value": one_nn(train, test), "n": len(test)}
         if shots == 1:
             m_one = m
