@@ -147,9 +147,17 @@ class _Pool:
                                    initializer=_one_thread)
 
     def submit(self, key, fn, spec) -> None:
+        from concurrent.futures.process import BrokenProcessPool
+
         if self.pool is None:
             self.pool = self._new_pool()
-        self.pending[self.pool.submit(_attempt, fn, spec)] = (key, self.pool)
+        try:
+            fut = self.pool.submit(_attempt, fn, spec)
+        except BrokenProcessPool:  # a worker died before we heard of it: replace the pool now
+            self.pool.shutdown(wait=False, cancel_futures=True)
+            self.pool = self._new_pool()
+            fut = self.pool.submit(_attempt, fn, spec)
+        self.pending[fut] = (key, self.pool)
 
     def wait(self) -> list:
         from concurrent.futures import FIRST_COMPLETED, wait
