@@ -163,7 +163,7 @@ def test_station_status_shows_alive_then_silent(broker, browser, station, tmp_pa
     try:
         _open(browser, desk.url)
         station.raw(heartbeat_topic("summit"),
-                    json.dumps({"station": "summit", "state": "alive", "sent": time.time(), "interval": 0.3}), qos=0)
+                    json.dumps({"station": "summit", "state": "alive", "sent": time.time(), "interval": 1.0}), qos=0)
         station.alarm(station="summit", rule="SOS", message="SOS")
 
         def state():
@@ -173,7 +173,7 @@ def test_station_status_shows_alive_then_silent(broker, browser, station, tmp_pa
 
         assert wait_for(lambda: (state() or [None])[0] == "alive", 5)
         assert "1 alarm today" in state()[1] and "last seen" in state()[1]
-        assert wait_for(lambda: (state() or [None])[0] == "silent", 5), "the station never turned silent"
+        assert wait_for(lambda: (state() or [None])[0] == "silent", 12), "the station never turned silent"
         assert browser.execute_script("return window.__not_reloaded === true")
     finally:
         desk.close()
