@@ -7,6 +7,7 @@ from pathlib import Path
 
 from .. import glyphs as G
 from ..errors import InputError
+from ..executor import add_arguments
 from . import emit_json, info
 
 
@@ -44,6 +45,7 @@ def register(sub) -> None:
     p.add_argument("--out", required=True, type=Path)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true")
+    add_arguments(p)
     p.set_defaults(func=cmd_synth)
 
     p = gs.add_parser("train", help="train a gesture model on real folders and/or simulated users")
@@ -129,33 +131,42 @@ def _plot_confusion(path: Path, classes, matrix, title: str) -> None:
     atomic_write_bytes(path, buf.getvalue())
 
 
+def synth_user(spec: dict) -> tuple[dict, list]:
+    """One seeded task of `gesture synth`: a simulated user and their recordings (any executor, same result)."""
+    import numpy as np
+
+    from ..glovesim import random_user, simulate_gesture
+
+    rng = np.random.default_rng([spec["seed"], spec["index"]])
+    user = random_user(rng)
+    return user.to_json(), [simulate_gesture(s, user, rng) for s in spec["letters"] for _ in range(spec["per_user"])]
+
+
 def cmd_synth(args) -> int:
     import json
 
-    import numpy as np
-    from tqdm import tqdm
-
+    from ..executor import from_args
     from ..fileio import atomic_write_text
     from ..glove import write_recording
-    from ..glovesim import random_user, simulate_gesture
 
     _positive("--users", args.users)
     _positive("--per-user", args.per_user)
+    _positive("--workers", args.workers)
     letters = _letters(args.letters)
-    rng = np.random.default_rng(args.seed)
     args.out.mkdir(parents=True, exist_ok=True)
     counter = {s: 0 for s in letters}
     users = []
-    for i in tqdm(range(args.users), desc="users", disable=args.json or args.users < 5):
-        user = random_user(rng)
-        files = []
-        for s in letters:
-            for _ in range(args.per_user):
-                counter[s] += 1
-                name = f"{s}_{counter[s]}.csv"
-                write_recording(args.out / name, simulate_gesture(s, user, rng))
+    specs = [{"seed": args.seed, "index": i, "letters": letters, "per_user": args.per_user}
+             for i in range(args.users)]
+    with from_args(args, progress=not args.json and args.users >= 5) as ex:
+        for i, (user, recs) in enumerate(ex.map(synth_user, specs, desc="users", failures="raise")):
+            files = []
+            for rec in recs:  # in task order, so names are the same on any executor
+                counter[rec.label] += 1
+                name = f"{rec.label}_{counter[rec.label]}.csv"
+                write_recording(args.out / name, rec)
                 files.append(name)
-        users.append({"user": i, **user.to_json(), "files": files})
+            users.append({"user": i, **user, "files": files})
     manifest = {"generator": "painter.glovesim", "seed": args.seed, "letters": letters, "users": users,
                 "command": "dronelight " + shlex.join(sys.argv[1:])}
     atomic_write_text(args.out / "manifest.json", json.dumps(manifest, indent=1) + "\n")
