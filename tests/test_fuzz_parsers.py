@@ -105,3 +105,35 @@ def test_a_torn_last_alarm_line_keeps_every_complete_alarm(tmp_path):
     p = tmp_path / "alarms.jsonl"
     p.write_text(_ALARMS + _ALARMS.splitlines()[0][:17])
     assert [a.id for a in read_alarms(p)] == ["a0", "a1", "a2"]
+
+
+_LINES = ["16384,-200,300", "1200,-30,16000,120,-4,7,612", "0.01,0.98,0.1,512", "1,2,3,4,5,6"]
+_STREAM_TIMED = "t,Ax,Ay,Az,Gx,Gy,Gz\n" + "".join(f"{i / 54:.4f},0.01,0.02,0.99,1.5,-2.0,0.3\n" for i in range(30))
+_STREAM_RAW = "".join(f"{a},{b},{c},{a // 100},{b // 100},{c // 100}\n"
+                      for a, b, c in np.random.default_rng(1).integers(-20000, 20000, (30, 3)))
+
+
+@FUZZ
+@given(st.one_of(st.sampled_from(_LINES).flatmap(mutated), st.text(max_size=80)), st.sampled_from(["raw", "g"]))
+def test_glove_line(line, units):
+    from painter.glovesource import parse_line
+
+    parsed = parse_line(line, units)  # a garbled line is None (skipped and counted), never an exception
+    if parsed is not None:
+        accel, gyro, flex = parsed
+        assert accel.shape == (3,) and np.all(np.isfinite(accel))
+        assert gyro is None or (gyro.shape == (3,) and np.all(np.isfinite(gyro)))
+        assert flex is None or np.isfinite(flex)
+
+
+@FUZZ
+@given(st.one_of(mutated(_STREAM_TIMED), mutated(_STREAM_RAW), st.text(max_size=200)))
+def test_stream_csv(text):
+    from painter.glove import parse_stream
+
+    try:
+        rec = parse_stream(text, "imu_data.csv")
+    except InputError as e:
+        assert "\n" not in str(e)
+        return
+    assert len(rec) >= 2 and rec.rate_hz > 0 and np.all(np.isfinite(rec.accel))
