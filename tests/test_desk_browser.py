@@ -171,8 +171,9 @@ def test_station_status_shows_alive_then_silent(broker, browser, station, tmp_pa
                 "const e = document.querySelector(\".station[data-station='summit']\");"
                 "return e && [e.dataset.state, e.innerText]")
 
-        assert wait_for(lambda: (state() or [None])[0] == "alive", 5)
-        assert "1 alarm today" in state()[1] and "last seen" in state()[1]
+        # the heartbeat and the alarm arrive separately: wait for the card to show both
+        assert wait_for(lambda: (state() or [None])[0] == "alive" and "1 alarm today" in state()[1], 5), state()
+        assert "last seen" in state()[1]
         assert wait_for(lambda: (state() or [None])[0] == "silent", 12), "the station never turned silent"
         assert browser.execute_script("return window.__not_reloaded === true")
     finally:
