@@ -7,9 +7,8 @@ import shutil
 import socket
 import tempfile
 import time
-from pathlib import Path
 
-from station_support import MOSQUITTO, Broker, free_tcp_port  # noqa: F401 - one broker helper for all MQTT tests
+from station_support import Broker  # noqa: F401 - one broker helper for all MQTT tests
 
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 CHROMEDRIVER = shutil.which("chromedriver") or "/usr/bin/chromedriver"
