@@ -16,12 +16,12 @@ import errno
 import select
 import socket
 import struct
-import threading
 import time
 import zlib
 
 import numpy as np
 
+from .loopback import LoopbackVehicle
 from .sim import GRAVITY, Quadrotor, QuadrotorParams, _mj_line
 
 PROTOCOL_VERSION = 12
@@ -72,11 +72,14 @@ def _poly(c: np.ndarray, t: float) -> tuple[float, float, float]:
     return p, v, a
 
 
-class LoopbackCrazyflie:
+class LoopbackCrazyflie(LoopbackVehicle):
     """A Crazyflie 2.x with an LED ring deck, served over CRTP-on-UDP at 127.0.0.1:`port`."""
+
+    thread_name = "loopback-crazyflie"
 
     def __init__(self, port: int = 19850, host: str = "127.0.0.1", start=(0.0, 0.0, 0.0), wind_mps: float = 0.0,
                  seed: int = 0, link_timeout_s: float = 0.5, battery_v: float = 4.1, sim_rate_hz: float = 500.0):
+        super().__init__()
         self.addr = (host, int(port))
         self.quad = Quadrotor(start, QuadrotorParams(), wind_mps, seed)
         self.link_timeout_s = float(link_timeout_s)
@@ -98,25 +101,11 @@ class LoopbackCrazyflie:
         self.history: list[tuple[float, np.ndarray, tuple, bool]] = []
         self._client = None
         self._last_rx = None
-        self._cut = False
-        self._stop = threading.Event()
-        self._thread = None
-        self._lock = threading.Lock()
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(self.addr)
         self.port = self.sock.getsockname()[1]
-        self._t_boot = time.monotonic()
 
     # --- public --------------------------------------------------------------------------------
-    @property
-    def now(self) -> float:
-        return time.monotonic() - self._t_boot
-
-    @property
-    def position(self) -> np.ndarray:
-        with self._lock:
-            return self.quad.p.copy()
-
     @property
     def motors_on(self) -> bool:
         return self._motors
@@ -135,22 +124,8 @@ class LoopbackCrazyflie:
             return ((v >> 11) / 31.0, ((v >> 5) & 0x3F) / 63.0, (v & 0x1F) / 31.0)
         return (0.5, 0.5, 0.5)  # one of the animated effects
 
-    def start(self) -> "LoopbackCrazyflie":
-        """Serve in a background thread."""
-        self._thread = threading.Thread(target=self.serve_forever, name="loopback-crazyflie", daemon=True)
-        self._thread.start()
-        return self
-
-    def stop(self) -> None:
-        """Stop serving and close the socket."""
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2)
+    def _close_link(self) -> None:
         self.sock.close()
-
-    def cut_link(self) -> None:
-        """The radio goes out of range: nothing in, nothing out."""
-        self._cut = True
 
     def serve_forever(self) -> None:
         """Answer packets and fly the quadrotor in real time until `stop`."""

@@ -16,11 +16,11 @@ from __future__ import annotations
 
 import math
 import os
-import threading
 import time
 
 import numpy as np
 
+from .loopback import LoopbackVehicle
 from .sim import GRAVITY, Quadrotor, QuadrotorParams, _mj_line
 
 os.environ.setdefault("MAVLINK20", "1")
@@ -45,12 +45,15 @@ def ned_to_enu(v) -> np.ndarray:
     return np.array([v[1], v[0], -v[2]])
 
 
-class LoopbackMavlink:
+class LoopbackMavlink(LoopbackVehicle):
     """An ArduPilot- or PX4-flavoured MAVLink vehicle that sends to the ground station at 127.0.0.1:`port`."""
+
+    thread_name = "loopback-mavlink"
 
     def __init__(self, port: int = 14550, host: str = "127.0.0.1", autopilot: str = "ardupilot", start=(0, 0, 0),
                  wind_mps: float = 0.0, seed: int = 0, gcs_timeout_s: float = 1.5, offboard_timeout_s: float = 0.5,
                  origin=(47.397742, 8.545594, 488.0), battery_v: float = 12.4, sim_rate_hz: float = 500.0):
+        super().__init__()
         from pymavlink import mavutil
 
         if autopilot not in ("ardupilot", "px4"):
@@ -78,42 +81,14 @@ class LoopbackMavlink:
         self.setpoint_times: list[float] = []  # when each position target arrived (vehicle clock)
         self.events: list[tuple[float, str]] = []
         self.history: list[tuple[float, np.ndarray, dict, dict, bool]] = []
-        self._cut = False
-        self._stop = threading.Event()
-        self._thread = None
-        self._lock = threading.Lock()
-        self._t_boot = time.monotonic()
 
     # --- public --------------------------------------------------------------------------------
-    @property
-    def now(self) -> float:
-        return time.monotonic() - self._t_boot
-
-    @property
-    def position(self) -> np.ndarray:
-        with self._lock:
-            return self.quad.p.copy()
-
     @property
     def in_air(self) -> bool:
         return self.armed and self.quad.p[2] > 0.02
 
-    def start(self) -> "LoopbackMavlink":
-        """Serve in a background thread."""
-        self._thread = threading.Thread(target=self.serve_forever, name="loopback-mavlink", daemon=True)
-        self._thread.start()
-        return self
-
-    def stop(self) -> None:
-        """Stop serving and close the socket."""
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2)
+    def _close_link(self) -> None:
         self.conn.close()
-
-    def cut_link(self) -> None:
-        """The telemetry radio fails: nothing in, nothing out."""
-        self._cut = True
 
     def serve_forever(self) -> None:
         """Answer messages, send telemetry and fly the vehicle in real time until `stop`."""

@@ -1,0 +1,54 @@
+"""What the loopback vehicles (Crazyflie over CRTP/UDP, MAVLink over UDP) share: a serving thread, a clock,
+the simulated quadrotor's position, and a link that a test can cut."""
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+
+
+class LoopbackVehicle:
+    """Base of the loopback vehicles: subclasses set `self.quad`, implement `serve_forever` and `_close_link`."""
+
+    thread_name = "loopback-vehicle"
+
+    def __init__(self):
+        self._cut = False
+        self._stop = threading.Event()
+        self._thread = None
+        self._lock = threading.Lock()
+        self._t_boot = time.monotonic()
+
+    @property
+    def now(self) -> float:
+        """Seconds since the vehicle booted (its own clock)."""
+        return time.monotonic() - self._t_boot
+
+    @property
+    def position(self) -> np.ndarray:
+        with self._lock:
+            return self.quad.p.copy()
+
+    def start(self):
+        """Serve in a background thread."""
+        self._thread = threading.Thread(target=self.serve_forever, name=self.thread_name, daemon=True)
+        self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        """Stop serving and close the link."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2)
+        self._close_link()
+
+    def cut_link(self) -> None:
+        """The radio goes out of range: nothing in, nothing out."""
+        self._cut = True
+
+    def serve_forever(self) -> None:  # pragma: no cover - every vehicle has its own
+        raise NotImplementedError
+
+    def _close_link(self) -> None:  # pragma: no cover
+        raise NotImplementedError
