@@ -349,7 +349,7 @@ class Station:
                 if not cv2.imwrite(str(tmp), img):
                     raise OSError("cv2.imwrite failed")
                 tmp.replace(path)
-                evidence = str(path)
+                evidence = str(path.resolve())  # absolute: the desk and others read it from elsewhere
             except OSError as e:  # a full disk must not stop the alarm
                 self.log(f"evidence image not written ({e}); the alarm is raised without it")
         alarm = Alarm(id=aid, time=round(float(t), 3), station=self.station, message=text, rule=rule,

@@ -50,6 +50,7 @@ def test_watch_raises_one_sos_alarm_that_reaches_a_subscriber(sos_video, tmp_pat
         assert 0 < a.time - last_stroke <= 1.0, "the alarm must come within 1 s of the last stroke"
         img = cv2.imread(a.evidence)
         assert img is not None and img.max() > 100  # the composite that was read
+        assert a.evidence.startswith("/")  # absolute, so a desk elsewhere can find it
         got = sub.wait_for(1)
         assert [m["id"] for m in got] == [a.id] and got[0]["message"] == "SOS"
         # a restarted station on the same video raises nothing new, on disk or on the broker
