@@ -7,6 +7,8 @@ import time
 
 import numpy as np
 
+from .sim import GRAVITY
+
 
 class LoopbackVehicle:
     """Base of the loopback vehicles: subclasses set `self.quad`, implement `serve_forever` and `_close_link`."""
@@ -46,6 +48,17 @@ class LoopbackVehicle:
     def cut_link(self) -> None:
         """The radio goes out of range: nothing in, nothing out."""
         self._cut = True
+
+    def _fall(self, t: float) -> None:
+        """Motors off: the airframe falls under gravity and drag until it rests on the ground."""
+        q = self.quad
+        q.a[:] = 0
+        q.v += np.array([0, 0, -GRAVITY]) * self.dt - q.params.drag_per_s * q.v * self.dt
+        if q.p[2] <= 0:
+            q.v[:] = 0
+        q.p += q.v * self.dt
+        q.p[2] = max(q.p[2], 0.0)
+        q.t = t
 
     def serve_forever(self) -> None:  # pragma: no cover - every vehicle has its own
         raise NotImplementedError

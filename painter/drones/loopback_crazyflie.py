@@ -22,7 +22,7 @@ import zlib
 import numpy as np
 
 from .loopback import LoopbackVehicle
-from .sim import GRAVITY, Quadrotor, QuadrotorParams, _mj_line
+from .sim import Quadrotor, QuadrotorParams, _mj_line
 
 PROTOCOL_VERSION = 12
 PORT_PARAM, PORT_COMMANDER, PORT_MEM, PORT_LOG, PORT_LOC, PORT_HL, PORT_SUPERVISOR = 2, 3, 4, 5, 6, 8, 9
@@ -188,13 +188,7 @@ class LoopbackCrazyflie(LoopbackVehicle):
         elif self._motors:  # armed, spinning, no setpoint: idle on the ground
             q.t = t
         else:  # motors off: fall
-            q.a[:] = 0
-            q.v += np.array([0, 0, -GRAVITY]) * self.dt - q.params.drag_per_s * q.v * self.dt
-            if q.p[2] <= 0:
-                q.v[:] = 0
-            q.p += q.v * self.dt
-            q.p[2] = max(q.p[2], 0.0)
-            q.t = t
+            self._fall(t)
 
     def _setpoint(self) -> np.ndarray:
         if self._segment is None:

@@ -21,7 +21,7 @@ import time
 import numpy as np
 
 from .loopback import LoopbackVehicle
-from .sim import GRAVITY, Quadrotor, QuadrotorParams, _mj_line
+from .sim import Quadrotor, QuadrotorParams, _mj_line
 
 os.environ.setdefault("MAVLINK20", "1")
 
@@ -149,13 +149,7 @@ class LoopbackMavlink(LoopbackVehicle):
                 elif self.autopilot == "px4":
                     self.mode = PX4_LOITER
         else:
-            q.a[:] = 0
-            q.v += np.array([0, 0, -GRAVITY]) * self.dt - q.params.drag_per_s * q.v * self.dt
-            if q.p[2] <= 0:
-                q.v[:] = 0
-            q.p += q.v * self.dt
-            q.p[2] = max(q.p[2], 0.0)
-            q.t = t
+            self._fall(t)
 
     def _line(self, kind: str, target, speed: float = 0.5) -> None:
         a = self.quad.p.copy()
