@@ -55,6 +55,25 @@ def led_events(plan: FlightPlan) -> list[tuple[float, tuple[float, float, float]
     return out
 
 
+def log_from_telemetry(pose, led, log_from: float, backend: str, who: str, plan_start_s: float = 0.0,
+                       text: str = "") -> FlightLog:
+    """A `FlightLog` from received telemetry: `pose` rows (t, x, y, z) and LED switches `led` [(t, rgb)].
+
+    Samples before `log_from` (an earlier flight on the same link) are dropped when enough remain; each
+    sample gets the LED colour last switched before it.
+    """
+    pose = np.array(pose, dtype=float)
+    if len(pose) and (pose[:, 0] >= log_from).sum() >= 2:
+        pose = pose[pose[:, 0] >= log_from]
+    if len(pose) < 2:
+        raise DroneError(f"{who}: fewer than two position samples were received")
+    led_t = np.array([lt for lt, _ in led])
+    idx = np.clip(np.searchsorted(led_t, pose[:, 0], side="right") - 1, 0, len(led) - 1)
+    rgb = np.array([led[i][1] for i in idx], dtype=float)
+    return FlightLog(t=pose[:, 0], xyz=pose[:, 1:], rgb=rgb, backend=backend, plan_start_s=float(plan_start_s),
+                     text=text)
+
+
 class Drone(abc.ABC):
     """A vehicle that flies `FlightPlan`s; use it as a context manager so the link always closes."""
 

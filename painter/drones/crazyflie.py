@@ -16,7 +16,7 @@ import numpy as np
 
 from ..plan import FlightPlan
 from . import FlightLog
-from .base import Drone, DroneError, Preflight, led_events
+from .base import Drone, DroneError, Preflight, led_events, log_from_telemetry
 
 DEFAULT_URI = "radio://0/80/2M/E7E7E7E7E7"
 OFFLINE_URI = "udp://127.0.0.1:19850"
@@ -343,15 +343,6 @@ class CrazyflieDrone(Drone):
 
     def flight_log(self, plan_start_s: float = 0.0, text: str = "") -> FlightLog:
         with self._lock:
-            pose = np.array(self._pose, dtype=float)
-            led = list(self._led)
-        if len(pose) and (pose[:, 0] >= self._log_from).sum() >= 2:
-            pose = pose[pose[:, 0] >= self._log_from]
-        if len(pose) < 2:
-            raise DroneError(f"crazyflie at {self.uri}: fewer than two position samples were received")
-        t = pose[:, 0]
-        led_t = np.array([lt for lt, _ in led])
-        idx = np.clip(np.searchsorted(led_t, t, side="right") - 1, 0, len(led) - 1)
-        rgb = np.array([led[i][1] for i in idx], dtype=float)
-        return FlightLog(t=t, xyz=pose[:, 1:], rgb=rgb, backend=self.name, plan_start_s=float(plan_start_s),
-                         text=text)
+            pose, led = list(self._pose), list(self._led)
+        return log_from_telemetry(pose, led, self._log_from, self.name, f"crazyflie at {self.uri}",
+                                  plan_start_s, text)

@@ -18,7 +18,7 @@ import numpy as np
 from ..errors import InputError
 from ..plan import FlightPlan
 from . import FlightLog
-from .base import Drone, DroneError, Preflight, led_events
+from .base import Drone, DroneError, Preflight, led_events, log_from_telemetry
 from .loopback_mavlink import ARDU_GUIDED, PX4_OFFBOARD, enu_to_ned, ned_to_enu
 
 os.environ.setdefault("MAVLINK20", "1")
@@ -312,13 +312,5 @@ class MavlinkDrone(Drone):
                 self.conn = None
 
     def flight_log(self, plan_start_s: float = 0.0, text: str = "") -> FlightLog:
-        pose = np.array(self._pose, dtype=float)
-        if len(pose) and (pose[:, 0] >= self._log_from).sum() >= 2:
-            pose = pose[pose[:, 0] >= self._log_from]
-        if len(pose) < 2:
-            raise DroneError(f"mavlink {self.connect_string}: fewer than two position samples were received")
-        led_t = np.array([lt for lt, _ in self._led])
-        idx = np.clip(np.searchsorted(led_t, pose[:, 0], side="right") - 1, 0, len(self._led) - 1)
-        rgb = np.array([self._led[i][1] for i in idx], dtype=float)
-        return FlightLog(t=pose[:, 0], xyz=pose[:, 1:], rgb=rgb, backend=self.name, plan_start_s=float(plan_start_s),
-                         text=text)
+        return log_from_telemetry(self._pose, self._led, self._log_from, self.name,
+                                  f"mavlink {self.connect_string}", plan_start_s, text)
