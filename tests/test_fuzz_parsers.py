@@ -41,15 +41,21 @@ def mutated(text: str):
     )
 
 
+def _parsed_or_one_line_error(parse, *args):
+    """What `parse` returns, or None when it raised an InputError (which must be one line)."""
+    try:
+        return parse(*args)
+    except InputError as e:
+        assert "\n" not in str(e)
+        return None
+
+
 def _json_or_input_error(text, build):
     try:
         d = json.loads(text)
     except ValueError:
         return
-    try:
-        build(d)
-    except InputError as e:
-        assert "\n" not in str(e)
+    _parsed_or_one_line_error(build, d)
 
 
 @FUZZ
@@ -79,10 +85,8 @@ def test_conditions_json(text):
 @FUZZ
 @given(st.one_of(mutated(_CSV), st.text(max_size=300)))
 def test_recording_csv(text):
-    try:
-        accel = parse_recording_csv(text, "s_1.csv")
-    except InputError as e:
-        assert "\n" not in str(e)
+    accel = _parsed_or_one_line_error(parse_recording_csv, text, "s_1.csv")
+    if accel is None:
         return
     assert accel.ndim == 2 and accel.shape[1] == 3 and np.all(np.abs(accel) <= 2.0)
     ImuRecording(accel=accel)
@@ -93,10 +97,8 @@ def test_recording_csv(text):
 def test_alarm_jsonl(tmp_path_factory, text):
     p = tmp_path_factory.mktemp("alarms") / "alarms.jsonl"
     p.write_text(text)
-    try:
-        alarms = read_alarms(p)
-    except InputError as e:
-        assert "\n" not in str(e)
+    alarms = _parsed_or_one_line_error(read_alarms, p)
+    if alarms is None:
         return
     assert all(a.id for a in alarms)
 
@@ -131,9 +133,7 @@ def test_glove_line(line, units):
 def test_stream_csv(text):
     from painter.glove import parse_stream
 
-    try:
-        rec = parse_stream(text, "imu_data.csv")
-    except InputError as e:
-        assert "\n" not in str(e)
+    rec = _parsed_or_one_line_error(parse_stream, text, "imu_data.csv")
+    if rec is None:
         return
     assert len(rec) >= 2 and rec.rate_hz > 0 and np.all(np.isfinite(rec.accel))
