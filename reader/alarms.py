@@ -3,6 +3,10 @@
 Rules: `SOS` and `HELP` anywhere in the message; an ICAO ground-to-air sign (V, X, N, Y, arrow) alone,
 optionally followed by digits (`X 3`: three people need medical assistance). Sinks: a JSONL file
 (written and fsynced first), stdout, and MQTT (QoS 1, kept while the broker is down).
+
+An alarm is raised as soon as the message read so far matches a rule; when the whole message turns out
+to say more (`X` then `X 3`), an update follows: a new alarm whose `updates` names the first one's id
+(as a CAP "Update" references the alert it updates). Nothing is ever withdrawn automatically.
 """
 from __future__ import annotations
 
@@ -30,6 +34,7 @@ class Alarm:
     rule: str
     confidence: float
     evidence: str | None = None
+    updates: str | None = None  # id of the alarm this one updates (same message, read further)
 
     @property
     def meaning(self) -> str | None:
@@ -48,7 +53,8 @@ class Alarm:
         try:
             return cls(id=str(d["id"]), time=float(d["time"]), station=str(d["station"]),
                        message=str(d["message"]), rule=str(d["rule"]), confidence=float(d["confidence"]),
-                       evidence=None if d["evidence"] is None else str(d["evidence"]))
+                       evidence=None if d["evidence"] is None else str(d["evidence"]),
+                       updates=None if d.get("updates") is None else str(d["updates"]))
         except (TypeError, ValueError):
             raise InputError(f"{source}: alarm has a bad 'time' or 'confidence'") from None
 

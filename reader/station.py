@@ -13,8 +13,11 @@ painting light.
 
 Timing: a character ends after `char_gap_s` of darkness (the planner keeps the LED off longer than that
 between characters, and shorter inside one). To alarm quickly, after `peek_s` of darkness the station
-reads the character so far, and if the message with it completes a rule (SOS, HELP) it raises the alarm
-at once instead of waiting for the gap.
+reads the character so far, and if the message with it matches a rule (SOS, HELP, or a lone ICAO sign)
+it raises the alarm at once instead of waiting for the gap. The message ends after `message_gap_s` of
+darkness; if it then reads as more than the alarm said (`X` became `X 3`) and still matches a rule, an
+update alarm follows (`updates` = the first alarm's id). An alarm already raised is never withdrawn:
+for a rescue team a late correction is better than a missed call.
 """
 from __future__ import annotations
 
@@ -27,7 +30,6 @@ import numpy as np
 from .alarms import Alarm, alarm_id, match_rule
 from .cnn import NONE, Reader, Reading
 
-WORD_RULES = ("SOS", "HELP")
 SCALE = 2  # lights are found on a half-resolution image
 
 
@@ -44,6 +46,7 @@ class Message:
     t0: float
     chars: list = field(default_factory=list)
     alarm: Alarm | None = None
+    alarm_symbols: int = 0  # how many symbols the message had when its alarm went out
 
     @property
     def symbols(self) -> list[str]:
@@ -289,7 +292,7 @@ class Station:
         return r, img, (x0, y0, x1, y1)
 
     def _peek(self, t: float) -> None:
-        """Read the character so far; if it completes a word rule, raise the alarm now."""
+        """Read the character so far; if the message with it matches a rule, raise the alarm now."""
         if self.message is None or self.message.alarm is not None:
             return
         r, img, _ = self._read_current()
@@ -298,7 +301,7 @@ class Station:
             symbols.append(r.symbol)
         text = _message_text(symbols)
         rule = match_rule(text)
-        if rule in WORD_RULES:
+        if rule:
             conf = min([c.reading.confidence for c in self.message.chars if c.reading.symbol != NONE] + [r.confidence])
             if conf >= self.min_confidence:
                 chars = self.message.chars + [Character(self.char_t0, self.last_lit, img, r)]
@@ -320,22 +323,27 @@ class Station:
         self.peeked = False
         text = self.message.text
         rule = match_rule(text)
-        if rule in WORD_RULES and self.message.alarm is None and self.message.confidence >= self.min_confidence:
+        if rule and self.message.alarm is None and self.message.confidence >= self.min_confidence:
             self._raise(text, rule, self.message.confidence, self.last_lit + self.char_gap_s, self.message.chars)
 
     def _close_message(self, t: float) -> None:
         msg = self.message
         text = msg.text
         rule = match_rule(text)
-        if rule and msg.alarm is None and msg.confidence >= self.min_confidence:
-            self._raise(text, rule, msg.confidence, t, msg.chars)
+        if rule and msg.confidence >= self.min_confidence:
+            if msg.alarm is None:
+                self._raise(text, rule, msg.confidence, t, msg.chars)
+            elif rule != msg.alarm.rule or len(msg.symbols) > msg.alarm_symbols:  # it said more than the alarm
+                self._raise(text, rule, msg.confidence, t, msg.chars, updates=msg.alarm.id)
+        elif msg.alarm is not None and text != msg.alarm.message:
+            self.log(f"message ended as {text!r}, which matches no rule; alarm {msg.alarm.message!r} stands")
         if msg.symbols:  # a message of nothing but unreadable light is not a message
             self.messages.append(msg)
         self.log(f"message {text!r} ended at {t:.1f}s" + (f", alarm {msg.alarm.rule}" if msg.alarm else ""))
         self.message = None
         self.region = None
 
-    def _raise(self, text: str, rule: str, conf: float, t: float, chars) -> None:
+    def _raise(self, text: str, rule: str, conf: float, t: float, chars, updates: str | None = None) -> None:
         aid = alarm_id(self.station, self.source, self.message.t0, text)
         evidence = None
         if self.evidence_dir is not None:
@@ -353,8 +361,9 @@ class Station:
             except OSError as e:  # a full disk must not stop the alarm
                 self.log(f"evidence image not written ({e}); the alarm is raised without it")
         alarm = Alarm(id=aid, time=round(float(t), 3), station=self.station, message=text, rule=rule,
-                      confidence=round(float(conf), 4), evidence=evidence)
+                      confidence=round(float(conf), 4), evidence=evidence, updates=updates)
         self.message.alarm = alarm
+        self.message.alarm_symbols = sum(c.reading is not None and c.reading.symbol != NONE for c in chars)
         self.alarms.append(alarm)
         for s in self.sinks:
             s.emit(alarm)

@@ -44,7 +44,8 @@ def test_jsonl_sink_writes_each_alarm_once_even_after_a_restart(tmp_path):
     assert JsonlSink(path).emit(a) is False  # a restarted station raising the same alarm again
     lines = path.read_text().splitlines()
     assert len(lines) == 1
-    assert set(json.loads(lines[0])) == {"id", "time", "station", "message", "rule", "confidence", "evidence"}
+    assert set(json.loads(lines[0])) == {"id", "time", "station", "message", "rule", "confidence", "evidence",
+                                           "updates"}
     assert read_alarms(path) == [a]
 
 

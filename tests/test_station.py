@@ -1,5 +1,5 @@
 """The camera station on real rendered videos: one alarm per SOS, the alarm reaching a subscriber, the
-message assembled with its digits, distractor lights ignored, bad frames skipped, restarts idempotent."""
+sign alarmed at once and updated with its digits, distractor lights ignored, bad frames skipped, restarts idempotent."""
 from __future__ import annotations
 
 import json
@@ -63,7 +63,7 @@ def test_watch_raises_one_sos_alarm_that_reaches_a_subscriber(sos_video, tmp_pat
         broker.stop()
 
 
-def test_sign_with_digits_is_one_message_and_bad_frames_are_skipped(tmp_path):
+def test_sign_alarms_at_once_its_digits_follow_as_an_update_and_bad_frames_are_skipped(tmp_path):
     from reader.composite import video_frames
 
     video, last_stroke = flight_video("X3", tmp_path / "x3.mp4", seed=5)
@@ -75,8 +75,12 @@ def test_sign_with_digits_is_one_message_and_bad_frames_are_skipped(tmp_path):
     st.finish(t)
     assert st.skipped == 1 and any("skipped" in line for line in lines)
     assert [m.text for m in st.messages] == ["X 3"]
-    assert [(a.message, a.rule) for a in st.alarms] == [("X 3", "X")]
+    # the sign alarms at once; when the digits follow, one update carries the whole message
+    assert [(a.message, a.rule) for a in st.alarms] == [("X", "X"), ("X 3", "X")]
+    first, update = st.alarms
+    assert first.updates is None and update.updates == first.id and update.id != first.id
     assert [len(m.chars) for m in st.messages] == [2]
-    ch = st.messages[0].chars[0]
-    assert ch.reading.symbol == "X" and ch.t1 < st.messages[0].chars[1].t0
-    assert st.alarms[0].time > last_stroke  # a sign waits for the end of the message (digits may follow)
+    ch, digit = st.messages[0].chars
+    assert ch.reading.symbol == "X" and ch.t1 < digit.t0
+    assert ch.t1 < first.time <= ch.t1 + 1.0 and first.time < digit.t0  # before the digit was painted
+    assert update.time > last_stroke
