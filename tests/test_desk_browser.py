@@ -110,6 +110,12 @@ def test_a_published_alarm_appears_live_and_is_acknowledged_only_with_the_token(
         assert wait_for(lambda: "acknowledged by Anna" in (_card_text(browser, a["id"]) or ""), 5)
         row = desk.store.alarm(a["id"])
         assert row["acked_by"] == "Anna" and abs(row["acked_at"] - time.time()) < 10
+
+        # the station read more of the message: an update arrives as its own card naming the first
+        upd = station.alarm(station="ridge-north", rule="X", message="X 35", updates=a["id"])
+        assert wait_for(lambda: _card_text(browser, upd["id"]), 5), "the update did not appear on the page"
+        assert f"update of alarm {a['id'][:8]}" in _card_text(browser, upd["id"])
+        assert "update of" not in _card_text(browser, a["id"])
     finally:
         desk.close()
 

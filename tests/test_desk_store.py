@@ -135,3 +135,25 @@ def test_a_file_that_is_not_a_database_is_an_input_error(tmp_path):
     bad.write_bytes(b"this is not sqlite" * 100)
     with pytest.raises(InputError, match="d.sqlite"):
         DeskStore(bad)
+
+
+def test_an_update_names_the_alarm_it_updates_and_old_databases_gain_the_column(tmp_path):
+    import sqlite3
+
+    db = tmp_path / "old.sqlite"
+    old = sqlite3.connect(db)  # a desk database written before alarm updates existed
+    old.executescript("CREATE TABLE alarms (seq INTEGER PRIMARY KEY AUTOINCREMENT, id TEXT NOT NULL UNIQUE,"
+                      " received REAL NOT NULL, time REAL NOT NULL, station TEXT NOT NULL, message TEXT NOT NULL,"
+                      " rule TEXT NOT NULL, confidence REAL NOT NULL, evidence_path TEXT, acked_by TEXT,"
+                      " acked_at REAL);"
+                      "INSERT INTO alarms (id, received, time, station, message, rule, confidence)"
+                      " VALUES ('old1', 1.0, 2.0, 'ridge', 'V', 'V', 0.9);")
+    old.commit()
+    old.close()
+    store = DeskStore(db)
+    assert store.alarm("old1")["updates"] is None and store.alarm("old1")["message"] == "V"
+    store.add_alarm(_alarm(1, message="X", rule="X"))
+    row = store.add_alarm(_alarm(2, message="X 3", rule="X", updates="id1"))
+    assert row["updates"] == "id1" and row["message"] == "X 3"
+    assert store.alarm("id1")["updates"] is None
+    assert [a["id"] for a in store.alarms(rule="X")] == ["id2", "id1"]

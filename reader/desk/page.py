@@ -85,6 +85,7 @@ section { padding:12px 18px; }
 .message { font-size:20px; font-weight:700; font-family:ui-monospace, monospace; }
 .confidence { color:var(--dim); margin-left:auto; }
 .meaning { color:var(--amber); font-size:15px; margin:2px 0; }
+.updates { color:var(--grey); font-size:13px; font-style:italic; margin:2px 0; }
 .meta { color:var(--dim); }
 .ack { margin-top:6px; display:flex; gap:10px; align-items:center; }
 .ack button { background:var(--red); color:#fff; border:0; border-radius:4px; padding:4px 12px; font:inherit;
@@ -161,6 +162,8 @@ function alarmCard(a, fresh) {
   head.appendChild(el('span', 'confidence', 'confidence ' + Math.round(a.confidence * 100) + ' %'));
   body.appendChild(head);
   if (a.meaning) body.appendChild(el('div', 'meaning', a.meaning));
+  if (a.updates) body.appendChild(el('div', 'updates', 'update of alarm ' + a.updates.slice(0, 8)
+    + ': the message was read further'));
   const meta = el('div', 'meta');
   meta.appendChild(document.createTextNode('station '));
   meta.appendChild(el('b', 'station-name', a.station));

@@ -35,7 +35,8 @@ CREATE TABLE IF NOT EXISTS alarms (
     confidence REAL NOT NULL,
     evidence_path TEXT,
     acked_by TEXT,
-    acked_at REAL
+    acked_at REAL,
+    updates TEXT
 );
 CREATE INDEX IF NOT EXISTS alarms_station ON alarms(station);
 CREATE TABLE IF NOT EXISTS evidence (
@@ -94,6 +95,9 @@ class DeskStore:
             self.db.execute("PRAGMA journal_mode=WAL")
             self.db.execute("PRAGMA synchronous=FULL")
             self.db.executescript(_SCHEMA)
+            columns = {r["name"] for r in self.db.execute("PRAGMA table_info(alarms)")}
+            if "updates" not in columns:  # a desk database from before alarm updates existed
+                self.db.execute("ALTER TABLE alarms ADD COLUMN updates TEXT")
         except sqlite3.DatabaseError as e:
             raise InputError(f"{self.path}: not a desk database ({e})") from None
 
@@ -110,10 +114,10 @@ class DeskStore:
         with self._lock, self.db:
             self.db.execute("BEGIN IMMEDIATE")
             cur = self.db.execute(
-                "INSERT OR IGNORE INTO alarms (id, received, time, station, message, rule, confidence, evidence_path)"
-                " VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+                "INSERT OR IGNORE INTO alarms (id, received, time, station, message, rule, confidence, evidence_path,"
+                " updates) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
                 (alarm.id, received, alarm.time, alarm.station, alarm.message, alarm.rule, alarm.confidence,
-                 alarm.evidence))
+                 alarm.evidence, alarm.updates))
             if cur.rowcount == 0:
                 return None
             if evidence:
@@ -149,7 +153,8 @@ class DeskStore:
         return {"id": r["id"], "received": r["received"], "time": r["time"], "station": r["station"],
                 "message": r["message"], "rule": r["rule"], "meaning": meaning_of(r["rule"]),
                 "confidence": r["confidence"], "evidence": bool(r["has_evidence"]),
-                "evidence_path": r["evidence_path"], "acked_by": r["acked_by"], "acked_at": r["acked_at"]}
+                "evidence_path": r["evidence_path"], "acked_by": r["acked_by"], "acked_at": r["acked_at"],
+                "updates": r["updates"]}
 
     def count(self) -> int:
         with self._lock:
