@@ -193,3 +193,31 @@ def test_low_battery_fails_preflight_and_emergency_stop_locks(udp_port, tmp_path
     finally:
         vehicle.stop()
     assert vehicle.locked and not vehicle.motors_on
+
+
+def test_battery_sagging_in_flight_stops_the_plan_and_lands(udp_port, plan_s, tmp_path, capsys):
+    """The loopback battery drains under load; below pm.lowVoltage for 1 s, the plan stops, LED off, landed."""
+    x, y, _ = plan_s.xyz[0]
+    vehicle = LoopbackCrazyflie(port=udp_port, start=(x, y, 0.0), drain_v_per_s=0.2).start()
+    plan_path, log_path = tmp_path / "s.json", tmp_path / "flight.json"
+    plan_s.save(plan_path)
+    try:
+        rc = main(["fly", "--plan", str(plan_path), "--backend", "crazyflie", "--uri",
+                   f"udp://127.0.0.1:{vehicle.port}", "--log", str(log_path), "--json"])
+    finally:
+        vehicle.stop()
+    captured = capsys.readouterr()
+    assert rc == 1
+    err = captured.err.strip().splitlines()
+    assert "low battery" in err[-1] and "below 3.20 V" in err[-1]  # the firmware's pm.lowVoltage
+    assert json.loads(captured.out.strip().splitlines()[-1])["aborted"].startswith("low battery")
+    log = FlightLog.load(log_path)
+    assert log.aborted.startswith("low battery")
+    events = dict((e, t) for t, e in vehicle.events)
+    t_traj, t_land = events["trajectory 1"], events["land"]
+    assert 0.5 < t_land - t_traj < plan_s.duration_s - 1.0  # cut short, well before the letter's end
+    assert "landed" in events and not [e for e in events if e.startswith("link lost")]
+    after = [h for h in vehicle.history if h[0] >= t_land]
+    assert after and not any(max(h[2]) > 0 for h in after)  # the LED stayed off from the landing on
+    assert any(max(h[2]) > 0 for h in vehicle.history if t_traj <= h[0] < t_land)  # it had been painting
+    assert vehicle.position[2] < 0.02 and not vehicle.motors_on

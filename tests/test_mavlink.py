@@ -133,3 +133,34 @@ def test_ardupilot_lands_when_ground_station_heartbeats_stop(udp_port):
         assert any(e.startswith("gcs heartbeat lost") for _, e in vehicle.events)
     finally:
         vehicle.stop()
+
+
+def test_battery_sagging_in_flight_stops_the_plan_and_lands(udp_port, plan_s, tmp_path, capsys):
+    """SYS_STATUS voltage below 10.5 V (ArduCopter's BATT_LOW_VOLT) for 1 s in flight: plan stopped, LED off,
+    LAND; the vehicle itself, like ArduCopter by default, only reports the voltage."""
+    x, y, _ = plan_s.xyz[0]
+    vehicle = LoopbackMavlink(port=udp_port, autopilot="ardupilot", start=(x, y, 0.0), drain_v_per_s=0.35).start()
+    plan_path, log_path = tmp_path / "s.json", tmp_path / "flight.json"
+    plan_s.save(plan_path)
+    try:
+        rc = main(["fly", "--plan", str(plan_path), "--backend", "mavlink", "--connect", f"udp:127.0.0.1:{udp_port}",
+                   "--led", "relay:2", "--log", str(log_path), "--json"])
+    finally:
+        vehicle.stop()
+    captured = capsys.readouterr()
+    assert rc == 1
+    err = captured.err.strip().splitlines()
+    assert "low battery" in err[-1] and "below 10.50 V" in err[-1]
+    assert json.loads(captured.out.strip().splitlines()[-1])["aborted"].startswith("low battery")
+    log = FlightLog.load(log_path)
+    assert log.aborted.startswith("low battery")
+    relay = np.array([h[2].get(2, 0) for h in vehicle.history])
+    hist_t = np.array([h[0] for h in vehicle.history])
+    t_land = next(t for t, e in vehicle.events if e == "land")
+    assert relay[hist_t < t_land].max() == 1  # it had been painting
+    assert relay[-1] == 0 and relay[hist_t > t_land + 0.2].max() == 0  # LED off for the descent
+    t_on = hist_t[np.argmax(relay == 1)]
+    assert t_land - t_on < plan_s.duration_s - 1.0  # cut short, well before the letter's end
+    assert not vehicle.armed and vehicle.position[2] < 0.02
+    assert "landed, disarmed" in [e for _, e in vehicle.events]
+    assert not [e for _, e in vehicle.events if "lost" in e]

@@ -75,11 +75,14 @@ def cmd_fly(args) -> int:
     log.save(args.log)
     m = flight_metrics(plan, log)
     if args.json:
-        emit_json(m)
+        emit_json({**m, "aborted": log.aborted} if log.aborted else m)
     else:
         info(f"flew {plan.text!r} on {log.backend}: {m['duration_s']} s, RMS error {m['rms_error_m'] * 100:.1f} cm, "
              f"LED switched {m['led_switches']} times")
     if lost:
         info(f"the link to the {log.backend} was lost mid-flight; the log keeps what was received")
+        return 1
+    if log.aborted:  # e.g. low battery: landed before the plan's end
+        info(f"{log.backend}: {log.aborted}; the log keeps what was flown")
         return 1
     return 0

@@ -20,7 +20,8 @@ from ..plan import FlightPlan, kinematics
 class FlightLog:
     """What was actually flown: `t` (N,) s, `xyz` (N,3) m, `rgb` (N,3) LED 0..1, the backend's name.
 
-    `plan_start_s` is the log time at which the plan's t = 0 was flown (after take-off).
+    `plan_start_s` is the log time at which the plan's t = 0 was flown (after take-off); `aborted` says why
+    the flight was cut short (low battery, link lost), empty when the whole plan was flown.
     """
 
     t: np.ndarray
@@ -29,10 +30,11 @@ class FlightLog:
     backend: str
     plan_start_s: float = 0.0
     text: str = ""
+    aborted: str = ""
 
     def to_json(self) -> dict:
         return {"backend": self.backend, "plan_start_s": self.plan_start_s, "text": self.text,
-                "t": self.t.tolist(), "xyz": self.xyz.tolist(), "rgb": self.rgb.tolist()}
+                "aborted": self.aborted, "t": self.t.tolist(), "xyz": self.xyz.tolist(), "rgb": self.rgb.tolist()}
 
     @classmethod
     def from_json(cls, d, source: str = "flight log") -> "FlightLog":
@@ -53,7 +55,7 @@ class FlightLog:
         except (TypeError, ValueError):
             raise InputError(f"{source}: plan_start_s must be a number") from None
         return cls(t=t, xyz=xyz, rgb=np.clip(rgb, 0, 1), backend=str(d["backend"]), plan_start_s=start,
-                   text=str(d.get("text", "")))
+                   text=str(d.get("text", "")), aborted=str(d.get("aborted", "") or ""))
 
     def save(self, path) -> Path:
         return atomic_write_text(path, json.dumps(self.to_json()))

@@ -5,10 +5,19 @@ A backend subclasses `Drone` and fills in the `_`-free abstract methods; `fly(pl
 mission (pre-flight, take-off to the plan's first point, the plan, landing), so a real backend is a
 drop-in for `SimDrone`. On link loss during a flight the backend tells the vehicle to land (or stop)
 as far as the link still carries it, sets `link_lost`, and the log keeps what was received.
+
+Low battery in flight: the backend feeds every battery sample it receives to `_watch_battery`; once the
+voltage has stayed below `land_battery_v` for `low_battery_s`, `low_battery` says why, the plan stops,
+the LED goes off and the vehicle lands where it is; the `FlightLog`'s `aborted` keeps the reason. This is
+the ground side's own failsafe: ArduCopter (BATT_FS_LOW_ACT), PX4 (COM_LOW_BAT_ACT) and the Crazyflie
+firmware only warn by default, and their own timers (BATT_LOW_TIMER 10 s, the Crazyflie's 5 s) are long
+for a letter that takes seconds to paint.
 """
 from __future__ import annotations
 
 import abc
+import dataclasses
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -79,12 +88,36 @@ class Drone(abc.ABC):
 
     name = "drone"
     min_battery_v = 3.5
+    land_battery_v = 3.2  # in flight, under load: below this for `low_battery_s`, stop painting and land
+    low_battery_s = 1.0
     takeoff_speed_mps = 0.5
 
     def __init__(self) -> None:
         self.link_lost = False
         self.flying = False
+        self.low_battery = ""  # why the flight was cut short for the battery; empty while it is fine
+        self._landing = False
+        self._low_since = None
         self.on_phase = None  # called with "pre-flight", "take-off", "painting", "landing" as the mission goes
+
+    def _watch_battery(self, volts: float) -> bool:
+        """Take one in-flight battery sample; True once it has stayed below `land_battery_v` for `low_battery_s`
+        (then `low_battery` says so). Samples on the ground or while landing do not count."""
+        if self.low_battery or not self.flying or self._landing:
+            return bool(self.low_battery)
+        now = time.monotonic()
+        if not volts >= self.land_battery_v:  # NaN counts as low
+            self._low_since = now if self._low_since is None else self._low_since
+            if now - self._low_since >= self.low_battery_s:
+                self.low_battery = (f"low battery: {volts:.2f} V below {self.land_battery_v:.2f} V for "
+                                    f"{self.low_battery_s:.1f} s in flight; plan stopped, LED off, landed")
+        else:
+            self._low_since = None
+        return bool(self.low_battery)
+
+    def _stop_for(self) -> bool:
+        """Whether the take-off or the plan must stop now: the link is gone or the battery went low."""
+        return self.link_lost or (bool(self.low_battery) and not self._landing)
 
     def _phase(self, what: str) -> None:
         if self.on_phase is not None:
@@ -127,6 +160,9 @@ class Drone(abc.ABC):
     # --- the mission -------------------------------------------------------------------------
     def check(self) -> Preflight:
         """The pre-flight check: raises `DroneError` naming what is wrong."""
+        if self.low_battery:
+            raise DroneError(f"{self.name}: pre-flight check failed: the battery went low on the last flight "
+                             f"({self.low_battery.split(';')[0]}); change it first")
         pf = self.preflight()
         problems = pf.problems(self.min_battery_v)
         if problems:
@@ -138,14 +174,18 @@ class Drone(abc.ABC):
         self._phase("pre-flight")
         self.check()
         start = plan.xyz[0]
+        self._landing, self._low_since = False, None
         self._phase("take-off")
         self.takeoff(start, max(1.0, float(start[2]) / self.takeoff_speed_mps))
         self._phase("painting")
-        plan_start = self.fly_plan(plan)
+        plan_start = self.fly_plan(plan)  # returns at once when the take-off was cut short
         if not self.link_lost:
-            self._phase("landing")
+            self._phase("landing (low battery)" if self.low_battery else "landing")
+            self._landing = True
             self.land()
-        return self.flight_log(plan_start, plan.text)
+        log = self.flight_log(plan_start, plan.text)
+        why = self.low_battery or ("link lost: the vehicle's failsafe lands it" if self.link_lost else "")
+        return dataclasses.replace(log, aborted=why) if why else log
 
     def __enter__(self):
         self.connect()

@@ -3,7 +3,9 @@
 The plan goes up as a polynomial trajectory (7th-order pieces, `Poly4D`) into the trajectory memory and
 is flown by the onboard high-level commander (define, then start the trajectory); the LED ring's
 solid-colour effect is switched through its parameters at the stroke boundaries; the estimated position
-comes back through a log block. Offline, `udp://127.0.0.1:19850` reaches `dronelight sitl crazyflie`.
+comes back through a log block, and the battery (pm.vbat, pm.state) through another: in flight, a
+voltage below the firmware's own pm.lowVoltage (3.2 V by default) for `low_battery_s`, or pm.state
+lowPower, stops the plan and lands (see `painter.drones.base`). Offline, `udp://127.0.0.1:19850` reaches `dronelight sitl crazyflie`.
 """
 from __future__ import annotations
 
@@ -22,6 +24,7 @@ DEFAULT_URI = "radio://0/80/2M/E7E7E7E7E7"
 OFFLINE_URI = "udp://127.0.0.1:19850"
 TRAJECTORY_ID = 1
 EFFECT_OFF, EFFECT_SOLID = 0, 7
+PM_LOW_POWER = 3  # pm.state: 0 battery, 1 charging, 2 charged, 3 lowPower, 4 shutDown
 FIT_TOLERANCE_M = 0.002
 logging.getLogger("cflib").addHandler(logging.NullHandler())  # cflib's warnings are not our stderr lines
 TRAJ_MEM_BYTES, PIECE_BYTES = 4096, 132  # the firmware's trajectory memory; one Poly4D piece
@@ -92,7 +95,8 @@ class CrazyflieDrone(Drone):
     name = "crazyflie"
 
     def __init__(self, uri: str = DEFAULT_URI, cache_dir=None, connect_timeout_s: float = 10.0,
-                 link_timeout_s: float = 0.5, log_period_ms: int = 10, min_battery_v: float = 3.5):
+                 link_timeout_s: float = 0.5, log_period_ms: int = 10, min_battery_v: float = 3.5,
+                 land_battery_v: float | None = None, low_battery_s: float = 1.0):
         super().__init__()
         self.uri = uri
         self.cache_dir = Path(cache_dir) if cache_dir else Path.home() / ".cache" / "dronelight" / "cflib"
@@ -100,6 +104,8 @@ class CrazyflieDrone(Drone):
         self.link_timeout_s = float(link_timeout_s)
         self.log_period_ms = int(log_period_ms)
         self.min_battery_v = float(min_battery_v)
+        self._land_battery_v = land_battery_v  # None: the firmware's pm.lowVoltage, read on connect
+        self.low_battery_s = float(low_battery_s)
         self.cf = None
         self._lock = threading.Lock()
         self._pose: list[tuple[float, float, float, float]] = []
@@ -132,6 +138,7 @@ class CrazyflieDrone(Drone):
         if not params.wait(self.connect_timeout_s):
             self.close()
             raise DroneError(f"crazyflie at {self.uri}: parameter values did not arrive")
+        self.land_battery_v = float(self._land_battery_v) if self._land_battery_v is not None else self._low_voltage()
         self._start_logs()
         self.cf.param.add_update_callback(group="ring", cb=self._on_ring)
         self._set("commander.enHighLevel", 1)
@@ -141,6 +148,13 @@ class CrazyflieDrone(Drone):
             time.sleep(0.01)
         with self._lock:  # the LED timeline starts dark, once the ring is confirmed off
             self._led = [(0.0, (0.0, 0.0, 0.0))]
+
+    def _low_voltage(self) -> float:
+        """The firmware's low-battery threshold (pm.lowVoltage), or 3.2 V where the firmware has none."""
+        try:
+            return float(self.cf.param.get_value("pm.lowVoltage"))
+        except (KeyError, ValueError, TypeError, AttributeError):
+            return 3.2
 
     def _on_lost(self, uri, msg) -> None:
         self.link_lost = True
@@ -166,6 +180,7 @@ class CrazyflieDrone(Drone):
         health = LogConfig("health", period_in_ms=100)
         for var in ("pm.vbat", "kalman.varPX", "kalman.varPY", "kalman.varPZ"):
             health.add_variable(var, "float")
+        health.add_variable("pm.state", "int8_t")
 
         def on_pose(ts, data, conf):
             t = self._vehicle_time(ts)
@@ -177,6 +192,12 @@ class CrazyflieDrone(Drone):
         def on_health(ts, data, conf):
             with self._lock:
                 self._health = dict(data)
+            vbat = float(data["pm.vbat"])
+            if data.get("pm.state") == PM_LOW_POWER and self.flying and not self._landing and not self.low_battery:
+                self.low_battery = (f"low battery: the firmware reports lowPower ({vbat:.2f} V) in flight; "
+                                    "plan stopped, LED off, landed")
+            else:
+                self._watch_battery(vbat)
 
         for conf, cb in ((pose, on_pose), (health, on_health)):
             try:
@@ -211,7 +232,7 @@ class CrazyflieDrone(Drone):
         while time.monotonic() < end:
             if self._silent():
                 self.link_lost = True
-            if self.link_lost:
+            if self._stop_for():
                 return False
             time.sleep(0.01)
         return True
@@ -291,6 +312,8 @@ class CrazyflieDrone(Drone):
         return len(pieces)
 
     def fly_plan(self, plan: FlightPlan) -> float:
+        if self._stop_for():  # the take-off was cut short
+            return self._now_vehicle()
         self.upload(plan)
         events = led_events(plan)
         on = [rgb for _, rgb in events if max(rgb) > 0]
@@ -311,7 +334,7 @@ class CrazyflieDrone(Drone):
                 self._set("ring.effect", EFFECT_SOLID)
             else:
                 self._set("ring.effect", EFFECT_OFF)
-        if not self.link_lost:
+        if not self._stop_for():
             self._wait(t_wall + plan.duration_s + 0.2 - time.monotonic())
         if self.link_lost:
             hl.land(0.0, 2.0)  # as far as the link still carries it; the vehicle lands by itself otherwise
@@ -319,6 +342,8 @@ class CrazyflieDrone(Drone):
         return plan_start
 
     def land(self) -> None:
+        """LED off, then the high-level commander lands from wherever the vehicle is (a trajectory included)."""
+        self._landing = True
         hl = self.cf.high_level_commander
         self._set("ring.effect", EFFECT_OFF)
         with self._lock:

@@ -8,7 +8,9 @@ the memory subsystem (a trajectory memory and an LED ring memory), the superviso
 emergency stop) and the high-level commander (take off, land, go to, stop, define and start trajectory).
 The vehicle is a `Quadrotor`: the high-level commander's setpoints are what it tracks, so the telemetry
 it logs is a consequence of the commands. If no packet arrives for `link_timeout_s` while flying (cflib
-pings ten times a second), it lands by itself.
+pings ten times a second), it lands by itself. The battery (see `LoopbackVehicle`) is logged as pm.vbat,
+and pm.state turns lowPower after pm.vbat stays below pm.lowVoltage for 5 s, as the firmware does; like
+the firmware it only reports it, the client decides to land.
 """
 from __future__ import annotations
 
@@ -36,6 +38,7 @@ LOG_TYPES = {"uint8_t": (0x01, "<B"), "uint16_t": (0x02, "<H"), "uint32_t": (0x0
 LOG_PACK = {code: fmt for code, fmt in LOG_TYPES.values()}
 PARAM_TYPES = {"uint8_t": (0x08, "<B"), "uint16_t": (0x09, "<H"), "uint32_t": (0x0A, "<L"), "float": (0x06, "<f")}
 PARAM_RO = 0x40
+PM_LOW_POWER, LOW_POWER_AFTER_S = 3, 5.0  # pm.state lowPower; the firmware's DEFAULT_BAT_LOW_DURATION_TO_TRIGGER_SEC
 
 LOG_TOC = [("stateEstimate", n, "float") for n in ("x", "y", "z", "vx", "vy", "vz")] + [
     ("pm", "vbat", "float"), ("pm", "state", "int8_t"),
@@ -78,12 +81,13 @@ class LoopbackCrazyflie(LoopbackVehicle):
     thread_name = "loopback-crazyflie"
 
     def __init__(self, port: int = 19850, host: str = "127.0.0.1", start=(0.0, 0.0, 0.0), wind_mps: float = 0.0,
-                 seed: int = 0, link_timeout_s: float = 0.5, battery_v: float = 4.1, sim_rate_hz: float = 500.0):
-        super().__init__()
+                 seed: int = 0, link_timeout_s: float = 0.5, battery_v: float = 4.1, sim_rate_hz: float = 500.0,
+                 drain_v_per_s: float = 0.0):
+        super().__init__(battery_v, drain_v_per_s)
         self.addr = (host, int(port))
         self.quad = Quadrotor(start, QuadrotorParams(), wind_mps, seed)
         self.link_timeout_s = float(link_timeout_s)
-        self.battery_v = float(battery_v)
+        self._low_since = None  # when pm.vbat fell below pm.lowVoltage
         self.dt = 1.0 / sim_rate_hz
         self.params = {i: e[4] for i, e in enumerate(PARAM_TOC)}
         self._param_id = {f"{e[0]}.{e[1]}": i for i, e in enumerate(PARAM_TOC)}
@@ -360,8 +364,14 @@ class LoopbackCrazyflie(LoopbackVehicle):
             p, v = q.measured_position(), q.v.copy()
         converged = self.now > 0.3
         var = 1e-5 if converged else 1.0
-        vbat = self.battery_v - (0.15 if self._motors else 0.0) - 0.002 * self.now / 60
-        return {0: p[0], 1: p[1], 2: p[2], 3: v[0], 4: v[1], 5: v[2], 6: vbat, 7: 0, 8: var, 9: var, 10: var,
+        t = self.now
+        vbat = self._battery(t, self._motors, 0.15, 0.002)
+        if vbat >= self.params[self._param_id["pm.lowVoltage"]]:
+            self._low_since = None
+        elif self._low_since is None:
+            self._low_since = t
+        state = PM_LOW_POWER if self._low_since is not None and t - self._low_since >= LOW_POWER_AFTER_S else 0
+        return {0: p[0], 1: p[1], 2: p[2], 3: v[0], 4: v[1], 5: v[2], 6: vbat, 7: state, 8: var, 9: var, 10: var,
                 11: self._bitfield()}
 
     def _send_logs(self, t: float) -> None:

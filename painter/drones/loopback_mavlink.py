@@ -8,7 +8,9 @@ message intervals (SET_MESSAGE_INTERVAL changes them). It answers SET_MODE and C
 arm/disarm, take-off, land, DO_SET_RELAY, DO_SET_SERVO, SET_MESSAGE_INTERVAL) with COMMAND_ACK and flies
 SET_POSITION_TARGET_LOCAL_NED targets (position, velocity and acceleration, extrapolated between them)
 with the `Quadrotor` dynamics. Failsafes: no ground-station heartbeat for `gcs_timeout_s`, or (PX4) no
-offboard setpoint for `offboard_timeout_s`, while flying: it lands and disarms.
+offboard setpoint for `offboard_timeout_s`, while flying: it lands and disarms. The battery (see
+`LoopbackVehicle`) goes out in SYS_STATUS (voltage and a remaining percentage); like ArduCopter's default
+BATT_FS_LOW_ACT (none) and PX4's COM_LOW_BAT_ACT (warning), the vehicle does not act on it by itself.
 
 Frames: MAVLink's local frame is NED; the world here is ENU with x east, y north, z up.
 """
@@ -52,8 +54,9 @@ class LoopbackMavlink(LoopbackVehicle):
 
     def __init__(self, port: int = 14550, host: str = "127.0.0.1", autopilot: str = "ardupilot", start=(0, 0, 0),
                  wind_mps: float = 0.0, seed: int = 0, gcs_timeout_s: float = 1.5, offboard_timeout_s: float = 0.5,
-                 origin=(47.397742, 8.545594, 488.0), battery_v: float = 12.4, sim_rate_hz: float = 500.0):
-        super().__init__()
+                 origin=(47.397742, 8.545594, 488.0), battery_v: float = 12.4, sim_rate_hz: float = 500.0,
+                 drain_v_per_s: float = 0.0):
+        super().__init__(battery_v, drain_v_per_s)
         from pymavlink import mavutil
 
         if autopilot not in ("ardupilot", "px4"):
@@ -66,7 +69,6 @@ class LoopbackMavlink(LoopbackVehicle):
         self.dt = 1.0 / sim_rate_hz
         self.gcs_timeout_s, self.offboard_timeout_s = float(gcs_timeout_s), float(offboard_timeout_s)
         self.origin = tuple(float(v) for v in origin)
-        self.battery_v = float(battery_v)
         self.armed = False
         self.mode = ARDU_STABILIZE if autopilot == "ardupilot" else PX4_POSCTL
         self.relays: dict[int, int] = {}
@@ -297,9 +299,11 @@ class LoopbackMavlink(LoopbackVehicle):
                                        m.MAV_STATE_ACTIVE if self.armed else m.MAV_STATE_STANDBY)
                 elif k == "SYS_STATUS":
                     sensors = 0x3FFFFFFF  # every sensor present, enabled and healthy, pre-arm checks passed
-                    volts = self.battery_v - (0.4 if self.armed else 0.0) - 0.01 * t / 60
-                    mav.sys_status_send(sensors, sensors, sensors, 200, int(volts * 1000), 800 if self.armed else 50,
-                                        90, 0, 0, 0, 0, 0, 0)
+                    volts = self._battery(t, self.armed, 0.4, 0.01)
+                    cells = max(1, round(self.battery_v / 4.0))
+                    left = int(np.clip((volts / cells - 3.5) / (4.2 - 3.5) * 100, 0, 100))
+                    mav.sys_status_send(sensors, sensors, sensors, 200, int(max(volts, 0) * 1000),
+                                        800 if self.armed else 50, left, 0, 0, 0, 0, 0, 0)
                 elif k == "LOCAL_POSITION_NED":
                     mav.local_position_ned_send(ms, *ned, *vned)
                 elif k == "GLOBAL_POSITION_INT":

@@ -7,6 +7,8 @@ switch the LED with DO_SET_RELAY or DO_SET_SERVO at the stroke boundaries; log L
 the `FlightLog`. A ground-station heartbeat goes out twice a second, so the autopilot's own failsafe
 lands the vehicle when the link goes; this side calls the link lost when telemetry stops for
 `link_timeout_s`, asks for a landing (as far as the link still carries it) and keeps what it received.
+SYS_STATUS comes at 5 Hz: its voltage_battery below `land_battery_v` (ArduCopter's BATT_LOW_VOLT default,
+10.5 V for a 3S pack) for `low_battery_s` in flight stops the plan, switches the LED off and lands.
 """
 from __future__ import annotations
 
@@ -50,7 +52,8 @@ class MavlinkDrone(Drone):
     name = "mavlink"
 
     def __init__(self, connect: str = DEFAULT_CONNECT, led=("relay", 0), rate_hz: float = 20.0,
-                 heartbeat_timeout_s: float = 10.0, link_timeout_s: float = 1.0, min_battery_v: float = 10.5):
+                 heartbeat_timeout_s: float = 10.0, link_timeout_s: float = 1.0, min_battery_v: float = 10.5,
+                 land_battery_v: float = 10.5, low_battery_s: float = 1.0):
         super().__init__()
         if rate_hz < 10:
             raise InputError(f"setpoint rate {rate_hz} Hz is below 10 Hz, too slow for GUIDED/OFFBOARD")
@@ -60,6 +63,7 @@ class MavlinkDrone(Drone):
         self.heartbeat_timeout_s = float(heartbeat_timeout_s)
         self.link_timeout_s = float(link_timeout_s)
         self.min_battery_v = float(min_battery_v)
+        self.land_battery_v, self.low_battery_s = float(land_battery_v), float(low_battery_s)
         self.conn = None
         self.autopilot = None
         self._pose: list[tuple[float, float, float, float]] = []
@@ -105,7 +109,8 @@ class MavlinkDrone(Drone):
                              "nor PX4")
         self._armed = bool(hb.base_mode & self.m.MAV_MODE_FLAG_SAFETY_ARMED)
         self._last_rx = time.monotonic()
-        for name, hz in (("LOCAL_POSITION_NED", 50), ("GLOBAL_POSITION_INT", 5), ("EXTENDED_SYS_STATE", 5)):
+        for name, hz in (("LOCAL_POSITION_NED", 50), ("GLOBAL_POSITION_INT", 5), ("EXTENDED_SYS_STATE", 5),
+                         ("SYS_STATUS", 5)):
             msg_id = getattr(self.m, f"MAVLINK_MSG_ID_{name}")
             self.command(self.m.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / hz, check=False)
 
@@ -141,6 +146,8 @@ class MavlinkDrone(Drone):
                 self._armed = bool(msg.base_mode & m.MAV_MODE_FLAG_SAFETY_ARMED)
             elif kind == "SYS_STATUS":
                 self._sys_status = msg
+                if msg.voltage_battery != 0xFFFF:  # UINT16_MAX: the autopilot does not know
+                    self._watch_battery(msg.voltage_battery / 1000.0)
             elif kind == "EXTENDED_SYS_STATE":
                 self._landed_state = msg.landed_state
             elif kind == "COMMAND_ACK":
@@ -153,11 +160,12 @@ class MavlinkDrone(Drone):
             self.link_lost = True
 
     def _spin(self, seconds: float, until=None) -> bool:
-        """Pump for `seconds` or until `until()` is true; False if the link was lost."""
+        """Pump for `seconds` or until `until()` is true; False if the link was lost (or, before landing, the
+        battery went low)."""
         end = time.monotonic() + seconds
         while time.monotonic() < end:
             self.pump()
-            if self.link_lost:
+            if self._stop_for():
                 return False
             if until is not None and until():
                 return True
@@ -210,7 +218,7 @@ class MavlinkDrone(Drone):
             if on_tick is not None:
                 on_tick(t)
             k += 1
-            if not self._spin(max(0.0, t0 + k * period - time.monotonic())) and self.link_lost:
+            if not self._spin(max(0.0, t0 + k * period - time.monotonic())) and self._stop_for():
                 return False
 
     def _here(self) -> np.ndarray:
@@ -243,7 +251,7 @@ class MavlinkDrone(Drone):
             self.flying = True
             self.command(self.m.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, float(target[2]))
             if not self._spin(duration_s * 2 + 5, lambda: self._here()[2] >= 0.97 * target[2]):
-                if self.link_lost:
+                if self._stop_for():
                     return
                 raise DroneError(f"mavlink {self.connect_string}: take-off did not reach {target[2]:.2f} m")
             start = self._here()
@@ -284,14 +292,18 @@ class MavlinkDrone(Drone):
                 state["next"] += 1
 
         plan_start = self._vehicle_time()
+        if self._stop_for():  # the take-off was cut short
+            return plan_start
         ok = self._stream(plan.duration_s + 0.3, ref, leds)
-        if not ok:
+        if not ok and self.link_lost:
             self.conn.mav.command_long_send(*self.target, self.m.MAV_CMD_NAV_LAND, 0, 0, 0, 0, 0, 0, 0, 0)
             self.flying = False
         return plan_start
 
     def land(self) -> None:
-        if max(self._led[-1][1]) > 0:
+        """LED off (also when a switch on is still unacknowledged), then the autopilot's LAND where it is."""
+        self._landing = True
+        if max(self._led[-1][1]) > 0 or any(max(rgb) > 0 for rgb in self._led_pending.values()):
             self._switch_led((0.0, 0.0, 0.0))
         self.command(self.m.MAV_CMD_NAV_LAND, check=False)
         z = self._here()[2]
