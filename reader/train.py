@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Iterable
 
 import numpy as np
 import torch
@@ -9,7 +10,10 @@ from torch import nn
 from torch.nn import functional as F
 
 from .cnn import CLASSES, Reader, ReaderNet
+from . import locate as L
 from . import trainset as TS
+
+POOL_BATCHES = 3  # the first epoch draws its batches from this many batches of arrived samples
 
 
 def _augment(xb: torch.Tensor, g: torch.Generator) -> torch.Tensor:
@@ -31,55 +35,105 @@ def accuracy(reader: Reader, X: np.ndarray, y: np.ndarray) -> float:
     return float((reader.classify(X).argmax(1) == y).mean())
 
 
-def train_reader(out, samples_per_class: int = 1000, epochs: int = 10, seed: int = 0, progress: bool = True,
-                 command: str = "", threads: int = 2) -> dict:
-    """Render a training and a validation set, train `ReaderNet`, save it to `out`; return the card."""
+def _step(net, opt, sched, loss_fn, xb, yb, g) -> float:
+    loss = loss_fn(net(_augment(xb, g)), yb)
+    opt.zero_grad()
+    loss.backward()
+    opt.step()
+    sched.step()
+    return float(loss)
+
+
+def fit(parts: Iterable[dict], total: int, epochs: int, seed: int = 0, progress: bool = True,
+        batch: int = 128) -> tuple[ReaderNet, list[float]]:
+    """Train a `ReaderNet` on `total` samples that arrive as rendered chunks (`trainset.render_chunk`
+    results, in task order, e.g. an executor's stream): the first epoch trains on each chunk as it comes,
+    from a small shuffle pool, while later chunks are still being rendered; later epochs reshuffle all.
+
+    Returns the net and the mean loss of every epoch."""
     from tqdm import tqdm
 
-    t_start = time.time()
-    torch.set_num_threads(threads)
     torch.manual_seed(seed)
-    X, y = TS.make_dataset(samples_per_class, seed=seed, progress=progress)
-    n_val = max(10, samples_per_class // 25)
-    Xv, yv = TS.make_dataset(n_val, seed=seed + 10_000, progress=progress)
-    Xh, yh = TS.make_dataset(n_val, seed=seed + 20_000, progress=progress, cond=TS.HELD_OUT)
-    t_data = time.time() - t_start
     net = ReaderNet(len(CLASSES))
-    batch = 128
-    steps = epochs * int(np.ceil(len(X) / batch))
+    per_epoch = int(np.ceil(total / batch))
+    steps = epochs * per_epoch
     opt = torch.optim.AdamW(net.parameters(), lr=4e-3, weight_decay=2e-4)
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=4e-3, total_steps=steps, pct_start=0.2)
     loss_fn = nn.CrossEntropyLoss(label_smoothing=0.05)
-    Xt, yt = torch.from_numpy(X).unsqueeze(1), torch.from_numpy(y)
+    Xt = torch.empty((total, 1, L.INPUT_SIZE, L.INPUT_SIZE))
+    yt = torch.empty(total, dtype=torch.int64)
     g = torch.Generator().manual_seed(seed)
     bar = tqdm(total=steps, desc="train reader", disable=not progress, mininterval=1)
-    for _ in range(epochs):
-        net.train()
-        perm = torch.randperm(len(Xt), generator=g)
-        for i in range(0, len(perm), batch):
-            idx = perm[i:i + batch]
-            loss = loss_fn(net(_augment(Xt[idx], g)), yt[idx])
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
-            sched.step()
+    losses, run = [], []
+    net.train()
+    pool = torch.empty(0, dtype=torch.int64)
+    filled = 0
+    for part in parts:  # epoch 1, while the rest is rendered
+        n = len(part["y"])
+        Xt[filled:filled + n, 0] = torch.from_numpy(part["X"])
+        yt[filled:filled + n] = torch.from_numpy(part["y"])
+        pool = torch.cat([pool, torch.arange(filled, filled + n)])
+        filled += n
+        while len(pool) >= POOL_BATCHES * batch or (filled == total and len(pool)):
+            perm = pool[torch.randperm(len(pool), generator=g)]
+            idx, pool = perm[:batch], perm[batch:]
+            run.append(_step(net, opt, sched, loss_fn, Xt[idx], yt[idx], g))
             bar.update(1)
+    if filled != total:
+        raise RuntimeError(f"expected {total} training samples, got {filled}")
+    losses.append(float(np.mean(run)))
+    for _ in range(epochs - 1):
+        run = []
+        perm = torch.randperm(total, generator=g)
+        for i in range(0, total, batch):
+            idx = perm[i:i + batch]
+            run.append(_step(net, opt, sched, loss_fn, Xt[idx], yt[idx], g))
+            bar.update(1)
+        losses.append(float(np.mean(run)))
     bar.close()
+    return net.eval(), losses
+
+
+def train_reader(out, samples_per_class: int = 1000, epochs: int = 10, seed: int = 0, progress: bool = True,
+                 command: str = "", threads: int = 2, executor=None) -> dict:
+    """Render a training set as seeded tasks on `executor` (default: here) and train `ReaderNet` on the
+    stream as it arrives; then render a validation and a held-out set, score, save to `out`; return the card."""
+    from painter.executor import Executor
+
+    t_start = time.time()
+    torch.set_num_threads(threads)
+    ex = executor if executor is not None else Executor("local", 1, progress=progress)
+    try:
+        specs = TS.chunk_specs(samples_per_class, seed=seed)
+        total = samples_per_class * len(CLASSES)
+        net, losses = fit(ex.imap(TS.render_chunk, specs, desc="render trails", failures="raise"), total, epochs,
+                          seed, progress)
+        t_train = time.time() - t_start
+        n_val = max(2, samples_per_class // 25)
+        Xv, yv = TS.make_dataset(n_val, seed=seed + 10_000, executor=ex)
+        Xh, yh = TS.make_dataset(n_val, seed=seed + 20_000, cond=TS.HELD_OUT, executor=ex)
+        workers = ex.workers
+    finally:
+        if executor is None:
+            ex.close()
     reader = Reader(net, CLASSES)
     card = {
         "model": "ReaderNet", "input": "64x64 crop from reader.locate.crop", "classes": list(CLASSES),
-        "data": {"generator": "reader.trainset.make_dataset (fast trail renderer: random camera yaw, pitch, "
+        "data": {"generator": "reader.trainset.render_chunk tasks (fast trail renderer: random camera yaw, pitch, "
                               "distance, field of view and lens distortion; Hershey fonts; hand-drawn slant, "
                               "aspect, wobble; tracking wobble; missing pieces and dashes; glow, haze noise, "
                               "blur; stars, hot pixels, beacon dashes, headlight streaks, street lights)",
-                 "samples_per_class": samples_per_class, "train_conditions": _jsonable(TS.TRAIN),
+                 "samples_per_class": samples_per_class, "chunk_per_class": TS.CHUNK_PER_CLASS,
+                 "train_conditions": _jsonable(TS.TRAIN),
                  "held_out_conditions": _jsonable(TS.HELD_OUT), "seed": seed,
                  "validation_seed": seed + 10_000, "held_out_seed": seed + 20_000,
                  "augmentation": "per-sample affine jitter (scale 0.9-1.1, rotation 5 deg, shift), gamma"},
         "seed": seed, "epochs": epochs, "command": command,
+        "executor": {"spec": ex.spec, "workers": workers},
+        "epoch_loss": [round(v, 4) for v in losses],
         "scores": {"synthetic_val_accuracy": round(accuracy(reader, Xv, yv), 4), "n_val": int(len(yv)),
                    "held_out_conditions_accuracy": round(accuracy(reader, Xh, yh), 4), "n_held_out": int(len(yh))},
-        "data_seconds": round(t_data, 1), "train_seconds": round(time.time() - t_start, 1),
+        "render_and_train_seconds": round(t_train, 1), "train_seconds": round(time.time() - t_start, 1),
     }
     reader.save(out, card)
     return card

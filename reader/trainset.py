@@ -201,15 +201,52 @@ def sample(label: str, rng, cond=TRAIN) -> np.ndarray:
     return L.crop(u8, bbox)
 
 
-def make_dataset(n_per_class: int, seed: int = 0, classes=CLASSES, progress: bool = False, cond=TRAIN):
-    """(X, y): n_per_class samples of every class, reproducible from `seed`."""
-    from tqdm import tqdm
+CHUNK_PER_CLASS = 4  # samples of every class per rendering task
 
-    rng = np.random.default_rng(seed)
-    X = np.empty((n_per_class * len(classes), L.INPUT_SIZE, L.INPUT_SIZE), np.float32)
-    y = np.empty(len(X), np.int64)
-    for i in tqdm(range(len(X)), desc="render trails", disable=not progress, mininterval=1):
-        c = i % len(classes)
-        X[i] = sample(classes[c], rng, cond)
-        y[i] = c
+
+def render_chunk(spec: dict) -> dict:
+    """One seeded rendering task: samples `start` .. `start + n - 1` of a dataset (sample i is of class
+    `classes[i % len(classes)]`), every random draw from `np.random.default_rng([seed, index])`.
+
+    A module-level function of its spec alone, so any executor (a local pool, Ray) renders the same
+    samples, bit for bit. Returns {"index", "start", "X": (n, 64, 64) float32, "y": (n,) int64}."""
+    classes, cond = tuple(spec["classes"]), spec.get("cond", TRAIN)
+    rng = np.random.default_rng([int(spec["seed"]), int(spec["index"])])
+    n, start = int(spec["n"]), int(spec["start"])
+    X = np.empty((n, L.INPUT_SIZE, L.INPUT_SIZE), np.float32)
+    y = (np.arange(start, start + n) % len(classes)).astype(np.int64)
+    for j in range(n):
+        X[j] = sample(classes[y[j]], rng, cond)
+    return {"index": spec["index"], "start": start, "X": X, "y": y}
+
+
+def chunk_specs(n_per_class: int, seed: int = 0, classes=CLASSES, cond=TRAIN,
+                per_class: int = CHUNK_PER_CLASS) -> list[dict]:
+    """The rendering tasks of a dataset of `n_per_class` samples of every class, in order."""
+    from painter.executor import chunks
+
+    return chunks(n_per_class * len(classes), per_class * len(classes), seed,
+                  classes=list(classes), cond={k: tuple(v) for k, v in cond.items()})
+
+
+def make_dataset(n_per_class: int, seed: int = 0, classes=CLASSES, progress: bool = False, cond=TRAIN,
+                 executor=None, per_class: int = CHUNK_PER_CLASS):
+    """(X, y): n_per_class samples of every class, reproducible from `seed`, rendered as `render_chunk`
+    tasks on `executor` (a `painter.executor.Executor`; default: here, one task after another).
+
+    The same arrays whatever executor and however many workers rendered them."""
+    from painter.executor import Executor
+
+    specs = chunk_specs(n_per_class, seed, classes, cond, per_class)
+    total = n_per_class * len(classes)
+    X = np.empty((total, L.INPUT_SIZE, L.INPUT_SIZE), np.float32)
+    y = np.empty(total, np.int64)
+    ex = executor if executor is not None else Executor("local", 1, progress=progress)
+    try:
+        for part in ex.imap(render_chunk, specs, desc="render trails", failures="raise"):
+            X[part["start"]:part["start"] + len(part["y"])] = part["X"]
+            y[part["start"]:part["start"] + len(part["y"])] = part["y"]
+    finally:
+        if executor is None:
+            ex.close()
     return X, y

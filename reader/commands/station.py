@@ -7,6 +7,7 @@ import sys
 import time
 from pathlib import Path
 
+from painter import executor
 from painter.commands import emit_json, info
 from painter.errors import InputError
 
@@ -37,6 +38,7 @@ def register(sub) -> None:
     p.add_argument("--epochs", type=int, default=10)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=2, help="torch threads (1 is faster on a busy machine)")
+    executor.add_arguments(p)  # where the training composites are rendered; training consumes their stream
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_train_reader)
 
@@ -111,8 +113,9 @@ def cmd_train_reader(args) -> int:
 
     if args.samples < 1 or args.epochs < 1 or args.threads < 1:
         raise InputError("--samples, --epochs and --threads must be >= 1")
-    card = train_reader(args.out, args.samples, args.epochs, args.seed, progress=True,
-                        command="dronelight " + shlex.join(sys.argv[1:]), threads=args.threads)
+    with executor.from_args(args) as ex:
+        card = train_reader(args.out, args.samples, args.epochs, args.seed, progress=True,
+                            command="dronelight " + shlex.join(sys.argv[1:]), threads=args.threads, executor=ex)
     emit_json(card) if args.json else info(json.dumps(card["scores"]))
     return 0
 
