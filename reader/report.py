@@ -133,6 +133,7 @@ Reproduce with:
 | **round-trip accuracy** (read = gestured) | **{fmt(s['roundtrip_accuracy'])}** |
 | negative trials / false alarms | {s['negative_trials']} / {s['false_alarms']} |
 | median time from last stroke to alarm (s) | {fmt(s['median_time_to_alarm_s'])} over {s['alarm_trials']} alarms ({s['expected_alarms']} trials painted an alarm sign) |
+| painted trials that alarmed under the wrong rule | {s.get('wrong_alarms', 0)} |
 | wall time (s), workers | {s['seconds']}, {s['workers']} |
 
 Per symbol (round-trip accuracy, trials): {per_symbol}
