@@ -68,3 +68,23 @@ def test_shipped_condition_files_load():
     root = Path(__file__).resolve().parent.parent / "datasets" / "conditions"
     for name in ("default.json", "hard.json"):
         Conditions.load(root / name)
+
+
+@pytest.mark.slow
+def test_report_names_the_command_and_shows_every_stage(tmp_path):
+    import cv2
+
+    from reader.report import write_report
+
+    res = evaluate(trials=2, letters="VL", conditions=SMALL, negatives=1, workers=1, seed=4, keep_images=True)
+    s = res["summary"]
+    md = write_report(tmp_path, s, res["results"], "dronelight evaluate --trials 2 --seed 4").read_text()
+    assert "dronelight evaluate --trials 2 --seed 4" in md and "(seed 4;" in md
+    assert f"| {s['roundtrip_accuracy']:.4f} |" in md and f"{s['negative_trials']} / {s['false_alarms']}" in md
+    pictures = ["confusion_gesture.png", "confusion_roundtrip.png", "examples.png"]
+    if any(r.get("read") is not None for r in res["results"] if not r.get("negative")):
+        pictures += ["confusion_reader.png", "tracking_errors.png"]
+    for name in pictures:
+        assert f"]({name})" in md
+        img = cv2.imread(str(tmp_path / name))
+        assert img is not None and img.shape[0] > 50 and img.std() > 5, name  # a real picture, not a blank
