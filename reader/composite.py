@@ -7,13 +7,16 @@ frame minus a background estimate, so fixed city lights and sky glow do not drow
 seconds, so each frame costs the same whatever T is. With `fill_gaps` the segment between the LED's
 positions in consecutive frames is drawn when it moved far (a fast drone or a short shutter leaves dots).
 
-Sources: a video file, a device index or a URL (`cv2.VideoCapture`), or any iterator of frames.
+Sources: a video file, a device index or a URL (`cv2.VideoCapture`), or any iterator of frames; a device
+or URL that drops is reopened with backoff (`video_frames`).
 All full-frame work is OpenCV in place on uint8 images; nothing is converted to float per frame.
 """
 from __future__ import annotations
 
 import queue
+import sys
 import threading
+import time
 from collections import deque
 from pathlib import Path
 
@@ -187,12 +190,30 @@ class Compositor:
         return self.acc.copy() if self._ring_total is None else cv2.max(self.acc, self._ring_total)
 
 
+URL_TIMEOUT_MS = 5000  # FFmpeg's open and read timeouts for a URL (OpenCV's default is 30 s)
+RECONNECT_S = 300.0  # how long a dropped live source is retried before the station gives up
+BACKOFF_S = (0.5, 8.0)  # first and longest wait between reconnection attempts (doubling)
+
+
+def _capture(source) -> cv2.VideoCapture:
+    """A `cv2.VideoCapture` on a device index, URL or file; a URL gets short FFmpeg timeouts, so a stalled
+    stream is noticed in seconds."""
+    if isinstance(source, int) or (isinstance(source, str) and source.isdigit()):
+        return cv2.VideoCapture(int(source))
+    if "://" in str(source):
+        cap = cv2.VideoCapture(str(source), cv2.CAP_FFMPEG, [cv2.CAP_PROP_OPEN_TIMEOUT_MSEC, URL_TIMEOUT_MS,
+                                                             cv2.CAP_PROP_READ_TIMEOUT_MSEC, URL_TIMEOUT_MS])
+        if cap.isOpened() or str(source).split("://")[0].lower() in ("http", "https", "rtsp", "rtmp", "udp", "tcp"):
+            return cap  # FFmpeg's own protocols: no other backend would do better
+    return cv2.VideoCapture(str(source))
+
+
 def open_video(source) -> cv2.VideoCapture:
     """Open a video file, a device index (int or digit string) or a URL, or raise `InputError`."""
     if isinstance(source, cv2.VideoCapture):
         cap = source
     elif isinstance(source, int) or (isinstance(source, str) and source.isdigit()):
-        cap = cv2.VideoCapture(int(source))
+        cap = _capture(source)
     else:
         if "://" not in str(source):
             p = Path(source)
@@ -200,7 +221,7 @@ def open_video(source) -> cv2.VideoCapture:
                 raise InputError(f"{source}: no such video file")
             if p.stat().st_size == 0:
                 raise InputError(f"{source}: the video file is empty")
-        cap = cv2.VideoCapture(str(source))
+        cap = _capture(source)
     if not cap.isOpened():
         raise InputError(f"{source}: cannot open as a video (not a video, corrupt or truncated, or no such device)")
     return cap
@@ -210,8 +231,65 @@ def _is_frame_source(source) -> bool:
     return not isinstance(source, (str, bytes, int, Path, cv2.VideoCapture)) and hasattr(source, "__iter__")
 
 
+def reopenable(source) -> bool:
+    """A camera device or a URL: a source that can drop and come back (a file that ends has ended)."""
+    if isinstance(source, int) or (isinstance(source, str) and source.isdigit()):
+        return True
+    return isinstance(source, str) and "://" in source and not source.lower().startswith("file://")
+
+
+def _stderr(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
+
+
+class _Reconnect:
+    """Reopen a dropped source with exponential backoff (BACKOFF_S), one log line per attempt, until a
+    frame comes again or `give_up_s` has passed since it dropped."""
+
+    def __init__(self, source, name: str, give_up_s: float, log, stats: dict):
+        self.source, self.name, self.give_up_s, self.log, self.stats = source, name, give_up_s, log, stats
+        self.since = None  # wall time the source dropped (None: it is up)
+        self.delay, self.attempt = BACKOFF_S[0], 0
+
+    def dropped(self, t: float) -> None:
+        if self.since is None:
+            self.since, self.delay, self.attempt = time.monotonic(), BACKOFF_S[0], 0
+            self.stats["drops"] = self.stats.get("drops", 0) + 1
+            self.log(f"{self.name}: the source dropped after {t:.1f} s of video; reconnecting "
+                     f"(backoff {BACKOFF_S[0]:g} s to {BACKOFF_S[1]:g} s, giving up after {self.give_up_s:g} s)")
+
+    def reopen(self, stop: threading.Event):
+        """The reopened capture, or None when stopped or given up."""
+        while not stop.is_set():
+            waited = time.monotonic() - self.since
+            if waited + self.delay > self.give_up_s:
+                self.stats["gave_up"] = True
+                self.log(f"{self.name}: gave up reconnecting after {waited:.1f} s ({self.attempt} attempts)")
+                return None
+            self.attempt += 1
+            self.log(f"{self.name}: reconnect attempt {self.attempt} in {self.delay:g} s")
+            if stop.wait(self.delay):
+                return None
+            self.delay = min(2 * self.delay, BACKOFF_S[1])
+            cap = _capture(self.source)
+            if cap.isOpened():
+                return cap
+            cap.release()
+        return None
+
+    def back(self) -> float:
+        """The first frame after a drop arrived: the outage in seconds (logged)."""
+        gap = time.monotonic() - self.since
+        self.stats["reconnects"] = self.stats.get("reconnects", 0) + 1
+        self.stats["outage_s"] = round(self.stats.get("outage_s", 0.0) + gap, 3)
+        self.log(f"{self.name}: reconnected after {gap:.1f} s (attempt {self.attempt}); video time goes on")
+        self.since = None
+        return gap
+
+
 def video_frames(source, start_s: float = 0.0, end_s: float | None = None, *, fps: float | None = None,
-                 prefetch: int = 4, name: str | None = None, drop_late: bool | None = None):
+                 prefetch: int = 4, name: str | None = None, drop_late: bool | None = None,
+                 reconnect_s: float | None = None, log=None, stats: dict | None = None):
     """Yield (time_s, frame) from a video file, device index, URL or an iterator of frames / (t, frame).
 
     A video that breaks part way (truncated, corrupt) yields the frames that could be decoded, then stops;
@@ -219,6 +297,11 @@ def video_frames(source, start_s: float = 0.0, end_s: float | None = None, *, fp
     decodes up to `prefetch` frames ahead, so decoding and compositing overlap; `name` names the source
     in error messages. With `drop_late` (the default for a camera device and rtsp/udp/tcp streams, which
     do not wait) the oldest waiting frame is dropped when the consumer falls behind, so it stays live.
+
+    A device or URL that drops is reopened with backoff (0.5 s doubling to 8 s, a `log` line per attempt,
+    stderr by default) for up to `reconnect_s` seconds (default RECONNECT_S; 0: never); the generator goes
+    on across the outage, times jumping by the time it was down, so the consumer keeps its state. `stats`
+    (a dict) gets drops, reconnects, outage_s and gave_up.
     """
     if _is_frame_source(source):
         yield from _iter_frames(source, start_s, end_s, fps or 30.0)
@@ -231,7 +314,18 @@ def video_frames(source, start_s: float = 0.0, end_s: float | None = None, *, fp
     stop = threading.Event()
     if drop_late is None:
         drop_late = _is_live(source)
-    reader = threading.Thread(target=_decode, args=(cap, q, stop, rate, start_s, end_s, drop_late), daemon=True)
+    stats = {} if stats is None else stats
+    stats.setdefault("drops", 0)
+    stats.setdefault("reconnects", 0)
+    stats.setdefault("gave_up", False)
+    if reconnect_s is None:
+        reconnect_s = RECONNECT_S
+    again = None
+    if reconnect_s > 0 and not isinstance(source, cv2.VideoCapture) and reopenable(str(source)):
+        again = _Reconnect(source, str(name), float(reconnect_s), log or _stderr, stats)
+    held = [cap]  # the decoder swaps in a reopened capture
+    reader = threading.Thread(target=_decode, args=(held, q, stop, rate, start_s, end_s, drop_late, again),
+                              daemon=True)
     reader.start()
     n = 0
     try:
@@ -248,7 +342,7 @@ def video_frames(source, start_s: float = 0.0, end_s: float | None = None, *, fp
                 q.get(timeout=0.05)
             except queue.Empty:
                 pass
-        cap.release()
+        held[0].release()
     if n == 0:
         span = f"from {start_s} s" + (f" to {end_s} s" if end_s is not None else "")
         raise InputError(f"{name}: no frame could be decoded {span} (corrupt, truncated, empty or too short)")
@@ -261,13 +355,15 @@ def _is_live(source) -> bool:
     return isinstance(source, str) and source.split("://")[0].lower() in ("rtsp", "rtp", "udp", "tcp", "srt")
 
 
-def _decode(cap: cv2.VideoCapture, q: queue.Queue, stop: threading.Event, rate: float, start_s: float,
-            end_s: float | None, drop_late: bool = False) -> None:
-    """Decode frames into `q` ahead of the consumer (OpenCV releases the GIL while decoding); None ends."""
-    i = 0
+def _decode(held: list, q: queue.Queue, stop: threading.Event, rate: float, start_s: float,
+            end_s: float | None, drop_late: bool = False, again: _Reconnect | None = None) -> None:
+    """Decode frames from `held[0]` into `q` ahead of the consumer (OpenCV releases the GIL while decoding);
+    None ends. With `again`, a read that fails reopens the source (the new capture goes into `held`)."""
+    i, t_base = 0, 0.0
     try:
         while not stop.is_set():
-            t = i / rate
+            cap = held[0]
+            t = t_base + i / rate
             if end_s is not None and t > end_s + 1e-9:
                 break
             try:
@@ -276,9 +372,21 @@ def _decode(cap: cv2.VideoCapture, q: queue.Queue, stop: threading.Event, rate: 
                 else:
                     ok, frame = cap.read()
             except cv2.error:
-                break
+                ok, frame = False, None
             if not ok or (frame is not None and (frame.ndim != 3 or frame.size == 0)):
-                break
+                total = cap.get(cv2.CAP_PROP_FRAME_COUNT)
+                if again is None or (total and total > 0 and i >= total - 1):  # a finite video has ended
+                    break
+                again.dropped(t)
+                new = again.reopen(stop)
+                if new is None:
+                    break
+                held[0] = new
+                cap.release()
+                continue
+            if again is not None and again.since is not None:
+                t_base, i = t + again.back(), 0  # video time goes on by the outage
+                t = t_base
             i += 1
             if frame is not None and drop_late and q.full():
                 try:

@@ -29,6 +29,11 @@ def register(sub) -> None:
     p.add_argument("--model", type=Path)
     p.add_argument("--min-confidence", type=float, default=0.5,
                    help="raise an alarm only if every character was read at least this sure (0..1)")
+    p.add_argument("--reconnect-s", type=float, default=300.0,
+                   help="a camera or URL that drops is reopened with backoff (0.5 s doubling to 8 s) for up to "
+                        "this many seconds, then the station gives up and exits 1 (default 300; 0: never)")
+    p.add_argument("--realtime", type=float, nargs="?", const=1.0, default=None, metavar="SPEED",
+                   help="feed a video file at its own pace (SPEED times real time, default 1), like a live camera")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_watch)
 
@@ -77,6 +82,10 @@ def cmd_watch(args) -> int:
     t0 = time.time()
     if not 0 <= args.min_confidence <= 1:
         raise InputError(f"--min-confidence must be in 0..1, got {args.min_confidence}")
+    if not args.reconnect_s >= 0:
+        raise InputError(f"--reconnect-s must be >= 0, got {args.reconnect_s}")
+    if args.realtime is not None and not args.realtime > 0:
+        raise InputError(f"--realtime SPEED must be > 0, got {args.realtime}")
     sinks = [JsonlSink(args.alarms), StdoutSink()]
     mqtt = None
     if args.mqtt:
@@ -88,9 +97,13 @@ def cmd_watch(args) -> int:
         heartbeat = Heartbeat(host, port, args.station).start()  # the rescue desk sees this station watching
     station = Station(_reader(args.model), station=args.station, source=str(args.source), sinks=sinks,
                       evidence_dir=args.evidence, min_confidence=args.min_confidence, log=info)
-    last = 0.0
+    last, source = 0.0, {}
+    pace = None  # wall clock at video time 0, with --realtime
     try:
-        for t, frame in video_frames(args.source):
+        for t, frame in video_frames(args.source, reconnect_s=args.reconnect_s, log=info, stats=source):
+            if args.realtime is not None:
+                pace = time.monotonic() - t / args.realtime if pace is None else pace
+                time.sleep(max(0.0, pace + t / args.realtime - time.monotonic()))
             station.feed(t, frame)
             last = t
     except KeyboardInterrupt:
@@ -102,9 +115,10 @@ def cmd_watch(args) -> int:
                  "they stay in the alarm log and are sent on the next watch")
         mqtt.close(0)
         heartbeat.stop()
-    summary = dict(station.summary(), seconds=round(time.time() - t0, 2))
+    summary = dict(station.summary(), seconds=round(time.time() - t0, 2), source_drops=source["drops"],
+                   reconnects=source["reconnects"], gave_up=source["gave_up"])
     emit_json(summary) if args.json else info(f"{summary['frames']} frames, {summary['alarms']} alarm(s)")
-    return 0
+    return 1 if source["gave_up"] else 0  # the camera is gone for good: let a supervisor restart the station
 
 
 
