@@ -4,6 +4,7 @@ cannot be written, and a station killed with SIGKILL between two alarms and rest
 from __future__ import annotations
 
 import json
+import os
 import re
 import signal
 import socket
@@ -17,10 +18,9 @@ import cv2
 import numpy as np
 import pytest
 
-from reader.alarms import JsonlSink, read_alarms
-from reader.cnn import default_reader
+from reader.alarms import read_alarms
 from reader.composite import BACKOFF_S, video_frames
-from reader.station import Station
+from station_support import MOSQUITTO, Broker, Subscriber, flight_video
 
 DRONELIGHT = [sys.executable, "-m", "reader.cli"]
 
@@ -188,30 +188,31 @@ def test_watch_keeps_the_open_message_across_a_camera_drop(sos_stream, tmp_path)
     assert [a.message for a in read_alarms(alarms)] == ["SOS"]
 
 
+@pytest.mark.skipif(not os.path.exists(MOSQUITTO), reason="mosquitto is not installed")
 def test_alarm_is_written_and_published_when_evidence_cannot_be_written(tmp_path):
-    """The evidence folder's parent is a regular file: mkdir fails with ENOTDIR, as root too (unlike chmod)."""
-    from station_support import flight_video
-
+    """The evidence folder's parent is a regular file: mkdir fails with ENOTDIR, as root too (root ignores
+    chmod, and mounting a full tmpfs needs privileges CI may not have)."""
     video, _ = flight_video("V", tmp_path / "v.mp4", seed=4)
     blocker = tmp_path / "disk"
     blocker.write_text("not a folder")
-    published, lines = [], []
-
-    class Broker:  # a sink that records what it would publish
-        def emit(self, alarm):
-            published.append(alarm)
-            return True
-
-    st = Station(default_reader(), station="s", source=str(video), evidence_dir=blocker / "evidence",
-                 sinks=[JsonlSink(tmp_path / "alarms.jsonl"), Broker()], log=lines.append)
-    last = 0.0
-    for last, frame in video_frames(video):
-        st.feed(last, frame)
-    st.finish(last)
+    broker = Broker(tmp_path)
+    sub = None
+    try:
+        sub = Subscriber(broker.host, broker.port, "test/alarms", "rescue-team")
+        p = subprocess.run(DRONELIGHT + ["watch", "--source", str(video), "--alarms", str(tmp_path / "alarms.jsonl"),
+                                         "--evidence", str(blocker / "evidence"), "--mqtt",
+                                         f"{broker.host}:{broker.port}", "--topic", "test/alarms", "--json"],
+                           capture_output=True, text=True, timeout=60)
+        got = sub.wait_for(1)
+    finally:
+        if sub is not None:
+            sub.close()
+        broker.stop()
+    assert p.returncode == 0, p.stderr
     logged = read_alarms(tmp_path / "alarms.jsonl")
     assert [a.message for a in logged] == ["V"] and logged[0].evidence is None
-    assert [a.id for a in published] == [logged[0].id]
-    assert any("evidence image not written" in ln for ln in lines)
+    assert [m["id"] for m in got] == [logged[0].id]  # published too
+    assert len([ln for ln in p.stderr.splitlines() if "evidence image not written" in ln]) == 1
     assert blocker.read_text() == "not a folder"
 
 
