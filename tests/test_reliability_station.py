@@ -20,7 +20,7 @@ import pytest
 
 from reader.alarms import read_alarms
 from reader.composite import BACKOFF_S, video_frames
-from station_support import MOSQUITTO, Broker, Subscriber, flight_video
+from station_support import MOSQUITTO, Broker, Subscriber
 
 DRONELIGHT = [sys.executable, "-m", "reader.cli"]
 
@@ -133,24 +133,38 @@ def test_url_source_that_drops_is_reopened_with_backoff_and_time_goes_on():
     assert camera.connections == 2
 
 
-def _sos_jpegs(tmp_path_factory):
+@pytest.fixture(scope="module")
+def rendered(tmp_path_factory):
+    """SOS and V flown in the simulator and filmed once (25 fps, what FFmpeg assumes for MJPEG): the SOS
+    frames as JPEGs for the camera, `v.mp4` (V alone) and `sos_v.mp4` (SOS, 2 s of night, V: two alarms)."""
     from painter.drones.sim import SimDrone
     from painter.plan import plan_text
     from reader.camera import Camera
-    from reader.render import render_frames
+    from reader.render import render_frames, write_video
 
-    fps = 25.0  # what FFmpeg assumes for an MJPEG stream
-    log = SimDrone(wind_mps=0.2, seed=3).fly(plan_text("SOS"))
+    folder = tmp_path_factory.mktemp("reliability")
+    fps = 25.0
     cam = Camera(width=640, height=360, fps=fps, shutter_s=1 / fps)
-    jpgs = [cv2.imencode(".jpg", f, [cv2.IMWRITE_JPEG_QUALITY, 92])[1].tobytes() for f in render_frames(log, cam)]
-    t = log.t - log.t[0]
-    off = np.flatnonzero(np.diff(log.led_on.astype(int)) == -1)
-    return jpgs, fps, t, off, log
+    logs = {text: SimDrone(wind_mps=0.2, seed=seed).fly(plan_text(text)) for text, seed in (("SOS", 3), ("V", 4))}
+    jpgs = {text: [] for text in logs}
 
+    def film(text):
+        for f in render_frames(logs[text], cam):
+            jpgs[text].append(cv2.imencode(".jpg", f, [cv2.IMWRITE_JPEG_QUALITY, 92])[1].tobytes())
+            yield f
 
-@pytest.fixture(scope="module")
-def sos_stream(tmp_path_factory):
-    return _sos_jpegs(tmp_path_factory)
+    def night(n):
+        for _ in range(n):
+            yield np.zeros((cam.height, cam.width, 3), np.uint8)
+
+    def chain(*parts):
+        for part in parts:
+            yield from part
+
+    write_video(chain(film("SOS"), night(int(2 * fps)), film("V")), folder / "sos_v.mp4", fps)
+    write_video((cv2.imdecode(np.frombuffer(j, np.uint8), cv2.IMREAD_COLOR) for j in jpgs["V"]), folder / "v.mp4", fps)
+    return {"fps": fps, "sos_jpgs": jpgs["SOS"], "sos_log": logs["SOS"], "v": folder / "v.mp4",
+            "sos_v": folder / "sos_v.mp4"}
 
 
 def _between_letters(t, log, fps):
@@ -162,9 +176,9 @@ def _between_letters(t, log, fps):
     return int(round((t[a] + 0.3) * fps))
 
 
-def test_watch_keeps_the_open_message_across_a_camera_drop(sos_stream, tmp_path):
-    jpgs, fps, t, _, log = sos_stream
-    cut = _between_letters(t, log, fps)
+def test_watch_keeps_the_open_message_across_a_camera_drop(rendered, tmp_path):
+    jpgs, fps, log = rendered["sos_jpgs"], rendered["fps"], rendered["sos_log"]
+    cut = _between_letters(log.t - log.t[0], log, fps)
     camera = MjpegCamera(jpgs, cut_at=[cut], down_s=0.3)
     alarms = tmp_path / "alarms.jsonl"
     try:
@@ -189,10 +203,10 @@ def test_watch_keeps_the_open_message_across_a_camera_drop(sos_stream, tmp_path)
 
 
 @pytest.mark.skipif(not os.path.exists(MOSQUITTO), reason="mosquitto is not installed")
-def test_alarm_is_written_and_published_when_evidence_cannot_be_written(tmp_path):
+def test_alarm_is_written_and_published_when_evidence_cannot_be_written(rendered, tmp_path):
     """The evidence folder's parent is a regular file: mkdir fails with ENOTDIR, as root too (root ignores
     chmod, and mounting a full tmpfs needs privileges CI may not have)."""
-    video, _ = flight_video("V", tmp_path / "v.mp4", seed=4)
+    video = rendered["v"]
     blocker = tmp_path / "disk"
     blocker.write_text("not a folder")
     broker = Broker(tmp_path)
@@ -216,23 +230,8 @@ def test_alarm_is_written_and_published_when_evidence_cannot_be_written(tmp_path
     assert blocker.read_text() == "not a folder"
 
 
-def _two_alarm_video(path, fps=15.0):
-    """SOS, a dark pause longer than the message gap, then V: two messages, two alarms."""
-    from painter.drones.sim import SimDrone
-    from painter.plan import plan_text
-    from reader.camera import Camera
-    from reader.render import render_frames, write_video
-
-    cam = Camera(width=480, height=270, fps=fps, shutter_s=1 / fps)
-    parts = [list(render_frames(SimDrone(wind_mps=0.2, seed=s).fly(plan_text(text)), cam)) for s, text in
-             ((3, "SOS"), (4, "V"))]
-    dark = [np.zeros_like(parts[0][0])] * int(2 * fps)
-    write_video(parts[0] + dark + parts[1], path, fps)
-    return path
-
-
-def test_sigkill_between_two_alarms_loses_none_and_duplicates_none(tmp_path):
-    video = _two_alarm_video(tmp_path / "sos_v.mp4")
+def test_sigkill_between_two_alarms_loses_none_and_duplicates_none(rendered, tmp_path):
+    video = rendered["sos_v"]
     alarms = tmp_path / "alarms.jsonl"
     cmd = DRONELIGHT + ["watch", "--source", str(video), "--alarms", str(alarms), "--station", "k", "--json"]
     proc = subprocess.Popen(cmd + ["--realtime", "6"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
