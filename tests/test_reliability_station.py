@@ -230,6 +230,45 @@ def test_alarm_is_written_and_published_when_evidence_cannot_be_written(rendered
     assert blocker.read_text() == "not a folder"
 
 
+@pytest.fixture
+def full_disk(tmp_path):
+    """A 64 KiB tmpfs filled to the last byte (needs mount rights: root in CI; skipped elsewhere)."""
+    mnt = tmp_path / "full"
+    mnt.mkdir()
+    if os.geteuid() != 0 or subprocess.run(["mount", "-t", "tmpfs", "-o", "size=64k", "tmpfs", str(mnt)],
+                                           capture_output=True).returncode != 0:
+        pytest.skip("cannot mount a tmpfs here")
+    try:
+        (mnt / "evidence").mkdir()
+        with open(mnt / "filler", "wb", buffering=0) as f:
+            try:
+                while True:
+                    f.write(b"\0" * 512)
+            except OSError:  # ENOSPC: full
+                pass
+        yield mnt / "evidence"
+    finally:
+        subprocess.run(["umount", "-l", str(mnt)], capture_output=True)
+
+
+def test_alarm_is_written_when_the_evidence_disk_is_full(rendered, tmp_path, full_disk):
+    from reader.alarms import JsonlSink
+    from reader.cnn import default_reader
+    from reader.station import Station
+
+    lines = []
+    st = Station(default_reader(), station="s", source=str(rendered["v"]), evidence_dir=full_disk,
+                 sinks=[JsonlSink(tmp_path / "alarms.jsonl")], log=lines.append)
+    last = 0.0
+    for last, frame in video_frames(rendered["v"]):
+        st.feed(last, frame)
+    st.finish(last)
+    logged = read_alarms(tmp_path / "alarms.jsonl")
+    assert [a.message for a in logged] == ["V"] and logged[0].evidence is None
+    assert any("evidence image not written" in ln for ln in lines)
+    assert not any(full_disk.iterdir())  # no half-written image left on the full disk
+
+
 def test_sigkill_between_two_alarms_loses_none_and_duplicates_none(rendered, tmp_path):
     video = rendered["sos_v"]
     alarms = tmp_path / "alarms.jsonl"
