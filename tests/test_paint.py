@@ -97,3 +97,23 @@ def test_ctrl_c_during_a_live_flight_lands_and_closes(session, udp_port, capsys)
     events = [e for _, e in vehicle.events]
     assert "land" in events and "landed" in events and not [e for e in events if e.startswith("link lost")]
     assert not vehicle.motors_on and vehicle.position[2] < 0.02
+
+
+def test_a_low_battery_landing_ends_the_session_and_says_why(session, udp_port, capsys):
+    """The battery sags during the first letter: that flight lands, no later gesture is flown, exit 1."""
+    from painter.drones.loopback_crazyflie import LoopbackCrazyflie
+
+    model_path, glove = session
+    vehicle = LoopbackCrazyflie(port=udp_port, drain_v_per_s=0.25).start()
+    try:
+        rc = main(["paint", "--glove", f"replay:{glove}", "--backend", "crazyflie", "--uri",
+                   f"udp://127.0.0.1:{udp_port}", "--model", str(model_path), "--json"])
+        captured = capsys.readouterr()
+    finally:
+        vehicle.stop()
+    summary = json.loads(captured.out.strip().splitlines()[-1])
+    assert rc == 1, captured.err
+    assert "battery" in summary["aborted"] and summary["flights"] == 1
+    assert "battery" in summary["flown"][0]["aborted"]
+    assert "ABORTED" in captured.err
+    assert not vehicle.motors_on and vehicle.position[2] < 0.02

@@ -134,13 +134,16 @@ def cmd_paint(args) -> int:
                 log, lost = fly_with(drone, plan)
             m = flight_metrics(plan, log)
             summary["flights"] += 1
-            summary["flown"].append({"letter": label, "confidence": round(conf, 4), "link_lost": lost, **m})
+            aborted = log.aborted or ("link lost" if lost else "")
+            summary["flown"].append({"letter": label, "confidence": round(conf, 4), "link_lost": lost,
+                                     "aborted": aborted, **m})
             if args.log_dir is not None:
                 log.save(args.log_dir / f"{n:02d}_{label}.json")
             info(f"gesture {n}: {label} ({conf:.2f}) -> flew on {log.backend}: {m['duration_s']} s, "
                  f"RMS {m['rms_error_m'] * 100:.1f} cm, LED switched {m['led_switches']} times"
-                 + (" -- LINK LOST, landing" if lost else ""))
-            if lost:
+                 + (f" -- ABORTED ({aborted}), landed" if aborted else ""))
+            if aborted:  # link lost or battery low: the drone is down, later gestures are not flown
+                summary["aborted"] = aborted
                 break
     except KeyboardInterrupt:
         interrupted = True
@@ -163,4 +166,4 @@ def cmd_paint(args) -> int:
         emit_json(summary)
     else:
         info(f"{summary['gestures']} gestures, {summary['flights']} flown, {summary['rejected']} rejected")
-    return 130 if interrupted else 0
+    return 130 if interrupted else 1 if summary.get("aborted") else 0
