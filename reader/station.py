@@ -27,6 +27,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from painter.fileio import atomic_write_bytes
+
 from .alarms import Alarm, alarm_id, match_rule
 from .cnn import NONE, Reader, Reading
 
@@ -351,12 +353,11 @@ class Station:
                 img = chars[0].image.copy()
                 for c in chars[1:]:
                     cv2.max(img, c.image, dst=img)
-                self.evidence_dir.mkdir(parents=True, exist_ok=True)
-                path = self.evidence_dir / f"alarm_{aid}.png"
-                tmp = path.with_name(f".{path.stem}.tmp.png")
-                if not cv2.imwrite(str(tmp), img):
-                    raise OSError("cv2.imwrite failed")
-                tmp.replace(path)
+                ok, png = cv2.imencode(".png", img)
+                if not ok:
+                    raise OSError("PNG encoding failed")
+                # written by Python with fsync (cv2.imwrite can report success on a full device)
+                path = atomic_write_bytes(self.evidence_dir / f"alarm_{aid}.png", png.tobytes())
                 evidence = str(path.resolve())  # absolute: the desk and others read it from elsewhere
             except OSError as e:  # a full disk must not stop the alarm
                 self.log(f"evidence image not written ({e}); the alarm is raised without it")
@@ -366,7 +367,10 @@ class Station:
         self.message.alarm_symbols = sum(c.reading is not None and c.reading.symbol != NONE for c in chars)
         self.alarms.append(alarm)
         for s in self.sinks:
-            s.emit(alarm)
+            try:
+                s.emit(alarm)
+            except OSError as e:  # e.g. the alarm log's disk is full: the other sinks still carry it
+                self.log(f"alarm {aid} not written to {type(s).__name__} ({e}); the other sinks still get it")
 
     def finish(self, t: float | None = None) -> None:
         """End of the stream: close what is open."""

@@ -269,6 +269,33 @@ def test_alarm_is_written_when_the_evidence_disk_is_full(rendered, tmp_path, ful
     assert not any(full_disk.iterdir())  # no half-written image left on the full disk
 
 
+def test_an_alarm_log_that_cannot_be_written_does_not_stop_the_alarm(rendered, tmp_path):
+    """The alarm log's disk is full (/dev/full: every write fails with ENOSPC): the station says so and
+    the next sink (MQTT in the field) still carries the alarm."""
+    from pathlib import Path
+
+    from reader.alarms import JsonlSink
+    from reader.cnn import default_reader
+    from reader.station import Station
+
+    full = JsonlSink(tmp_path / "alarms.jsonl")
+    full.path = Path("/dev/full")
+    heard, lines = [], []
+
+    class Collect:
+        def emit(self, alarm):
+            heard.append(alarm)
+
+    st = Station(default_reader(), station="s", source=str(rendered["v"]), sinks=[full, Collect()],
+                 log=lines.append)
+    last = 0.0
+    for last, frame in video_frames(rendered["v"]):
+        st.feed(last, frame)
+    st.finish(last)
+    assert [a.message for a in heard] == ["V"] == [a.message for a in st.alarms]
+    assert any("not written to JsonlSink" in ln and "No space left" in ln for ln in lines), lines
+
+
 def test_sigkill_between_two_alarms_loses_none_and_duplicates_none(rendered, tmp_path):
     video = rendered["sos_v"]
     alarms = tmp_path / "alarms.jsonl"
