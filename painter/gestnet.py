@@ -16,33 +16,60 @@ RAW_LEN = 96
 SEQ_LEN = 64
 CHANNELS = 8
 USE_DURATION = True  # feed log duration to the network
+#: training augmentation: sensor rotation (deg), per-axis gain spread, noise (g), crop of either end (fraction),
+#: time warp strength (0..1), log-duration jitter
+AUG = {"rot": 20.0, "axis_scale": 0.0, "noise": 0.0, "crop": 0.08, "pad": 0.0, "warp": 0.0, "dur": 0.0}
 
 
 def raw_sequences(recs) -> tuple[np.ndarray, np.ndarray]:
     """(B,3,RAW_LEN) accelerometer resampled over each gesture's duration, and (B,) durations in s."""
     out = np.empty((len(recs), 3, RAW_LEN), dtype=np.float32)
     dur = np.empty(len(recs), dtype=np.float32)
-    grid = np.linspace(0, 1, RAW_LEN)
     for i, r in enumerate(recs):
         a = r.accel
-        t = np.linspace(0, 1, len(a))
-        out[i] = np.stack([np.interp(grid, t, a[:, k]) for k in range(3)])
+        pos = np.linspace(0, len(a) - 1, RAW_LEN)  # linear interpolation, all axes at once
+        lo = np.minimum(pos.astype(int), len(a) - 2) if len(a) > 1 else np.zeros(RAW_LEN, int)
+        w = (pos - lo)[:, None]
+        hi = np.minimum(lo + 1, len(a) - 1)
+        out[i] = (a[lo] * (1 - w) + a[hi] * w).T
         dur[i] = len(a) / r.rate_hz
     return out, dur
 
 
-def network_input(raw: torch.Tensor, dur: torch.Tensor, start=None, end=None) -> torch.Tensor:
-    """Crop [start, end] (fractions, per gesture) of the raw sequences, resample to SEQ_LEN, make channels."""
+def gravity_frame(x: torch.Tensor) -> torch.Tensor:
+    """Rotate each gesture (B,3,L) by the smallest rotation that takes its mean acceleration (where gravity
+    sits: the hand's pose and the glove's fit) onto +z; turning about gravity is left alone."""
+    m = x.mean(dim=2)
+    u = m / m.norm(dim=1, keepdim=True).clamp_min(1e-6)
+    v = torch.stack([u[:, 1], -u[:, 0], torch.zeros_like(u[:, 0])], dim=1)  # u x z
+    c = u[:, 2]
+    k = torch.zeros(x.shape[0], 3, 3)
+    k[:, 0, 1], k[:, 0, 2], k[:, 1, 2] = -v[:, 2], v[:, 1], -v[:, 0]
+    k = k - k.transpose(1, 2)
+    r = torch.eye(3) + k + k @ k * (1 / (1 + c).clamp_min(1e-3)).view(-1, 1, 1)
+    return r @ x
+
+
+def network_input(raw: torch.Tensor, dur: torch.Tensor, start=None, end=None, warp=None,
+                  canonical: bool = False) -> torch.Tensor:
+    """Crop [start, end] (fractions, per gesture) of the raw sequences, resample to SEQ_LEN, make channels.
+    `warp` (B,2): amplitudes of a monotonic time warp u + a1 sin(pi u)/pi + a2 sin(2 pi u)/(2 pi), |a1|+|a2| < 1
+    (a person drawing one part of the letter faster than another)."""
     b = raw.shape[0]
     if start is None:
         start, end = torch.zeros(b), torch.ones(b)
-    pos = start[:, None] + (end - start)[:, None] * torch.linspace(0, 1, SEQ_LEN)[None, :]
+    u = torch.linspace(0, 1, SEQ_LEN)[None, :]
+    if warp is not None:
+        u = u + warp[:, :1] * torch.sin(torch.pi * u) / torch.pi + warp[:, 1:] * torch.sin(2 * torch.pi * u) / (2 * torch.pi)
+    pos = start[:, None] + (end - start)[:, None] * u
     idx = pos.clamp(0, 1) * (RAW_LEN - 1)
     lo = idx.floor().long().clamp(max=RAW_LEN - 2)
     w = (idx - lo).unsqueeze(1)
     g_lo = torch.gather(raw, 2, lo.unsqueeze(1).expand(-1, 3, -1))
     g_hi = torch.gather(raw, 2, (lo + 1).unsqueeze(1).expand(-1, 3, -1))
     x = g_lo * (1 - w) + g_hi * w
+    if canonical:
+        x = gravity_frame(x)
     mean = x.mean(dim=2, keepdim=True)
     motion = x - mean
     rms = motion.pow(2).mean(dim=(1, 2), keepdim=True).sqrt().clamp_min(1e-3)
@@ -54,8 +81,9 @@ def network_input(raw: torch.Tensor, dur: torch.Tensor, start=None, end=None) ->
 class GestureNet(nn.Module):
     """Conv1d blocks -> global average and max pooling -> linear head over the classes."""
 
-    def __init__(self, n_classes: int, width: int = 64):
+    def __init__(self, n_classes: int, width: int = 64, canonical: bool = False):
         super().__init__()
+        self.canonical = canonical  # input turned into the gravity frame (`gravity_frame`)
 
         def block(cin, cout, k):
             return [nn.Conv1d(cin, cout, k, padding=k // 2, bias=False), nn.BatchNorm1d(cout), nn.ReLU()]
@@ -81,15 +109,20 @@ def _random_rotations(b: int, max_deg: float, gen: torch.Generator) -> torch.Ten
     return torch.eye(3) + s * kx + (1 - c) * kx @ kx
 
 
-def augment(raw: torch.Tensor, dur: torch.Tensor, gen: torch.Generator):
+def augment(raw: torch.Tensor, dur: torch.Tensor, gen: torch.Generator, canonical: bool = False):
     """A randomly changed copy of a batch: rotation, amplitude of the motion, crop of either end."""
     b = raw.shape[0]
-    x = _random_rotations(b, 20.0, gen) @ raw
+    x = _random_rotations(b, AUG["rot"], gen) @ raw
     mean = x.mean(dim=2, keepdim=True)
     x = mean + (x - mean) * (0.8 + 0.45 * torch.rand(b, 1, 1, generator=gen))
-    start = torch.rand(b, generator=gen) * 0.08
-    end = 1 - torch.rand(b, generator=gen) * 0.08
-    return network_input(x, dur, start, end)
+    x = x * (1 + AUG["axis_scale"] * torch.randn(b, 3, 1, generator=gen))  # axes of the motion not equally strong
+    x = x + AUG["noise"] * torch.rand(b, 1, 1, generator=gen) * torch.randn(x.shape, generator=gen)
+    # crop either end (clasp late, released early) or pad it with the hand still (clasp early, released late)
+    start = torch.rand(b, generator=gen) * (AUG["crop"] + AUG["pad"]) - AUG["pad"]
+    end = 1 - torch.rand(b, generator=gen) * (AUG["crop"] + AUG["pad"]) + AUG["pad"]
+    warp = (torch.rand(b, 2, generator=gen) * 2 - 1) * AUG["warp"] * 0.5
+    dur = dur * torch.exp(AUG["dur"] * torch.randn(b, generator=gen))
+    return network_input(x, dur, start, end, warp, canonical)
 
 
 def _one_cycle(step: int, total: int, peak: float) -> float:
@@ -124,11 +157,12 @@ class _AdamW:
 
 
 def fit(raw: np.ndarray, dur: np.ndarray, y: np.ndarray, n_classes: int, weights: np.ndarray | None = None,
-        epochs: int = 20, width: int = 64, seed: int = 0, batch: int = 128, progress=None) -> GestureNet:
+        epochs: int = 20, width: int = 64, seed: int = 0, batch: int = 128, progress=None,
+        canonical: bool = False) -> GestureNet:
     """Train a GestureNet with AdamW and a one-cycle schedule on augmented batches."""
     torch.manual_seed(seed)
     gen = torch.Generator().manual_seed(seed)
-    net = GestureNet(n_classes, width)
+    net = GestureNet(n_classes, width, canonical)
     raw_t, dur_t, y_t = torch.from_numpy(raw), torch.from_numpy(dur), torch.from_numpy(y.astype(np.int64))
     w_t = torch.ones(len(y)) if weights is None else torch.from_numpy(weights.astype(np.float32))
     steps = max(1, int(np.ceil(len(y) / batch)))
@@ -140,7 +174,7 @@ def fit(raw: np.ndarray, dur: np.ndarray, y: np.ndarray, n_classes: int, weights
         order = torch.multinomial(w_t, len(y), replacement=True, generator=gen)  # weighted resampling
         for k in range(steps):
             idx = order[k * batch:(k + 1) * batch]
-            loss = lossf(net(augment(raw_t[idx], dur_t[idx], gen)), y_t[idx]).mean()
+            loss = lossf(net(augment(raw_t[idx], dur_t[idx], gen, canonical)), y_t[idx]).mean()
             net.zero_grad(set_to_none=True)
             loss.backward()
             opt.step(_one_cycle(step, total, 3e-3))
@@ -151,9 +185,9 @@ def fit(raw: np.ndarray, dur: np.ndarray, y: np.ndarray, n_classes: int, weights
     return net
 
 
-@torch.no_grad()
+@torch.inference_mode()
 def predict_proba(net: GestureNet, recs) -> np.ndarray:
     """Class probabilities (B, n_classes) for recordings."""
     raw, dur = raw_sequences(recs)
-    logits = net(network_input(torch.from_numpy(raw), torch.from_numpy(dur)))
+    logits = net(network_input(torch.from_numpy(raw), torch.from_numpy(dur), canonical=getattr(net, "canonical", False)))
     return torch.softmax(logits, dim=1).numpy()

@@ -29,12 +29,15 @@ DEFAULT_MODEL = _MODELS / "gesture.safetensors"
 _LEGACY_MODEL = _MODELS / "gesture.skops"
 
 
+_BUTTER = butter(3, 0.2)  # the paper's low-pass, designed once
+
+
 def paper_features(rec: ImuRecording | np.ndarray) -> np.ndarray:
     """The paper's 30 features of one gesture: filtfilt(butter(3, 0.2)) then 10 window means per axis."""
     accel = rec.accel if isinstance(rec, ImuRecording) else np.asarray(rec, dtype=float)
     if accel.ndim != 2 or accel.shape[1] != 3 or len(accel) < N_WINDOWS:
         raise InputError(f"a gesture needs at least {N_WINDOWS} samples of 3 axes, got shape {accel.shape}")
-    b, a = butter(3, 0.2)
+    b, a = _BUTTER
     padlen = min(3 * max(len(a), len(b)), len(accel) - 1)
     smooth = filtfilt(b, a, accel, axis=0, padlen=padlen)
     w = len(accel) // N_WINDOWS
@@ -122,30 +125,36 @@ class GestureModel:
 
     def predict_proba(self, recs) -> np.ndarray:
         """Probabilities (n, len(classes)), columns in the order of `classes`."""
-        recs = list(recs)
-        if not recs:
-            return np.zeros((0, len(self.classes)))
-        if self.kind == "strong":
-            import torch
+        return self._proba_and_kernel(list(recs))[0]
 
-            from . import gestnet
-            threads = torch.get_num_threads()
-            if len(recs) < 16:  # one gesture at a time: threads cost more than they give
-                torch.set_num_threads(1)
-            try:
-                proba = gestnet.predict_proba(self.estimator, recs)
-            finally:
-                torch.set_num_threads(threads)
-            return self._exemplar_boost(proba, recs) if self.exemplars is not None else proba
-        return self.estimator.predict_proba(feature_matrix(recs))
+    def _proba_and_kernel(self, recs: list) -> tuple[np.ndarray, np.ndarray]:
+        """Class probabilities and, for strong models with the user's recordings, the exemplar kernel."""
+        if not recs:
+            return np.zeros((0, len(self.classes))), np.zeros((0, len(self.classes)))
+        if self.kind != "strong":
+            proba = self.estimator.predict_proba(feature_matrix(recs))
+            return proba, np.zeros_like(proba)
+        import torch
+
+        from . import gestnet
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1 if len(recs) < 16 else min(threads, 2))  # small convolutions: threads cost more
+        try:
+            proba = gestnet.predict_proba(self.estimator, recs)
+        finally:
+            torch.set_num_threads(threads)
+        kern = self._exemplar_kernel(recs)
+        if self.exemplars is not None:
+            proba = self._exemplar_boost(proba, kern)
+        return proba, kern
 
     #: how strongly a gesture right on one of the user's own recordings is pulled to its symbol
     EXEMPLAR_GAIN = 100.0
 
-    def _exemplar_boost(self, proba: np.ndarray, recs) -> np.ndarray:
+    def _exemplar_boost(self, proba: np.ndarray, kern: np.ndarray) -> np.ndarray:
         """Pull each gesture toward the symbols of the user's own recordings it lies close to (paper features):
         p_c * (1 + gain * exp(-(d_c / scale)^2)), d_c the distance to the nearest recording of symbol c."""
-        out = proba * (1 + self.EXEMPLAR_GAIN * self._exemplar_kernel(recs))
+        out = proba * (1 + self.EXEMPLAR_GAIN * kern)
         return out / out.sum(axis=1, keepdims=True)
 
     def _exemplar_kernel(self, recs) -> np.ndarray:
@@ -155,7 +164,7 @@ class GestureModel:
             return k
         feats, labels, scale = self.exemplars
         X = feature_matrix(recs)
-        d = np.linalg.norm(X[:, None, :] - feats[None, :, :], axis=2)
+        d = np.sqrt(np.maximum((X**2).sum(1)[:, None] + (feats**2).sum(1)[None, :] - 2 * X @ feats.T, 0))
         for j, c in enumerate(self.classes):
             mask = labels == c
             if mask.any():
@@ -163,18 +172,19 @@ class GestureModel:
         return k
 
     def predict(self, recs) -> list[tuple[str, float]]:
-        """(label or '-', confidence) for each recording; '-' when it is not a gesture or too unsure."""
+        """(label or '-', confidence) for each recording.
+
+        '-' when the best symbol's probability is below the calibrated threshold (the "not a gesture" class
+        takes probability from the symbols, so a shake or half a letter falls below it), unless the gesture is
+        close to one of the user's own recordings of that symbol."""
         recs = list(recs)
-        proba = self.predict_proba(recs)
-        near = self._exemplar_kernel(recs) if self.kind == "strong" else np.zeros_like(proba)
-        sym = np.array([c != REJECT for c in self.classes])
+        proba, near = self._proba_and_kernel(recs)
+        sym = np.flatnonzero([c != REJECT for c in self.classes])
         out = []
         for p, kern in zip(proba, near):
-            k = int(np.argmax(p))
-            best = int(np.flatnonzero(sym)[np.argmax(p[sym])])
-            # unsure, unless it is close to one of the user's own recordings of that symbol
-            if self.classes[k] == REJECT or (p[best] < self.threshold and kern[best] < 0.05):
-                out.append((REJECT, float(p[k])))
+            best = int(sym[np.argmax(p[sym])])
+            if p[best] < self.threshold and kern[best] < 0.05:
+                out.append((REJECT, float(1 - p[best])))
             else:
                 out.append((self.classes[best], float(p[best])))
         return out
@@ -244,7 +254,7 @@ def _load_strong(path: Path) -> GestureModel:
         raise InputError(f"{path}: not a gesture model (skops or safetensors): {e.__class__.__name__}") from None
     try:
         classes = card["classes"]
-        net = gestnet.GestureNet(len(classes), int(card.get("width", 64)))
+        net = gestnet.GestureNet(len(classes), int(card.get("width", 64)), bool(card.get("canonical", False)))
         feats = state.pop("exemplar_features", None)
         net.load_state_dict(state)
     except (KeyError, RuntimeError, TypeError) as e:
@@ -295,31 +305,46 @@ def train_rf(recs, seed: int = 0, n_estimators: int = 200, max_depth: int | None
     return GestureModel(pipe, classes, threshold, card, "rf")
 
 
-def train_strong(recs, seed: int = 0, negatives=(), epochs: int = 20, width: int = 64, frr: float = 0.02,
-                 real_weight: float = 1.0, card: dict | None = None, progress=None) -> GestureModel:
-    """The user-independent CNN (`painter.gestnet`): trained on 90 % of the gestures (recordings that are not
-    synthetic weigh `real_weight` times more), its threshold calibrated on the other 10 %."""
+def train_strong(recs, seed: int = 0, negatives=(), epochs: int = 20, width: int = 64, frr: float = 0.01,
+                 real_weight: float = 1.0, card: dict | None = None, progress=None, calibration=None,
+                 canonical: bool = True) -> GestureModel:
+    """The user-independent CNN (`painter.gestnet`); recordings that are not synthetic weigh `real_weight`
+    times more. The rejection threshold is the `frr` quantile of the best symbol probability on
+    `calibration` (gestures of users left out of training; label None = not a gesture), or, without it, on
+    10 % of the gestures held out of training (same users: an optimistic calibration)."""
     from . import gestnet
 
     X, y = _with_negatives(recs, negatives)
     classes = sorted(set(y) - {REJECT}) + ([REJECT] if REJECT in set(y) else [])
     yi = np.array([classes.index(c) for c in y])
     rng = np.random.default_rng(seed)
-    val = rng.random(len(y)) < 0.1 if len(y) >= 50 else np.zeros(len(y), bool)
+    calibration = list(calibration or [])
+    val = rng.random(len(y)) < 0.1 if len(y) >= 50 and not calibration else np.zeros(len(y), bool)
     raw, dur = gestnet.raw_sequences(X)
     real = np.array([not str(r.source).startswith("synthetic") for r in X])
     w = np.where(real, real_weight, 1.0)
     tr = ~val
     net = gestnet.fit(raw[tr], dur[tr], yi[tr], len(classes), w[tr], epochs=epochs, width=width, seed=seed,
-                      progress=progress)
-    threshold, val_acc = 0.0, None
-    if val.any():
-        proba = gestnet.predict_proba(net, [X[i] for i in np.flatnonzero(val)])
-        threshold = _calibrate(proba, classes, y[val], frr)
-        val_acc = round(float(np.mean(np.argmax(proba, axis=1) == yi[val])), 4)
-    card = dict(card or {}, model="strong", width=width, epochs=epochs, n_train=int(tr.sum()),
+                      progress=progress, canonical=canonical)
+    cal = calibration or [X[i] for i in np.flatnonzero(val)]
+    cal_y = np.array([REJECT if r.label is None else r.label for r in calibration]) if calibration else y[val]
+    threshold, val_acc, stats = 0.0, None, {}
+    if len(cal):
+        proba = gestnet.predict_proba(net, cal)
+        threshold = _calibrate(proba, classes, cal_y, frr)
+        sym = np.array([c != REJECT for c in classes])
+        rejected = proba[:, sym].max(axis=1) < threshold
+        letters = cal_y != REJECT
+        pred = np.array(classes)[np.flatnonzero(sym)[proba[:, sym].argmax(axis=1)]]
+        val_acc = round(float(np.mean((pred == cal_y)[letters] & ~rejected[letters])), 4)
+        stats = {"calibration_false_rejection": round(float(rejected[letters].mean()), 4)}
+        if (~letters).any():
+            stats["calibration_non_gestures_rejected"] = round(float(rejected[~letters].mean()), 4)
+    card = dict(card or {}, model="strong", width=width, epochs=epochs, canonical=canonical, n_train=int(tr.sum()),
                 n_negatives=len(negatives), n_real=int(real.sum()), real_weight=real_weight,
-                val_accuracy=val_acc, calibration=f"10% held out, false rejection {frr}")
+                val_accuracy=val_acc, n_calibration=len(cal), **stats,
+                calibration=(f"{'users left out of training' if calibration else '10% held out'}, "
+                             f"false rejection {frr}"))
     model = GestureModel(net, classes, threshold, card, "strong")
     model.exemplars = _exemplars([r for r, is_real in zip(X, real) if is_real and r.label != REJECT])
     return model

@@ -43,8 +43,8 @@ class GloveUser:
     """How one person draws and wears the glove (every number is physical: metres, seconds, degrees, g)."""
 
     size_m: float            # letter height in the air
-    speed_mps: float         # mean hand speed along a stroke
-    t_min_s: float           # shortest stroke piece (reaction + acceleration time)
+    tempo_s: float           # duration of one straight movement a letter-height long
+    effort_g: float          # the hand's largest acceleration while drawing (moves needing more are slower)
     slant_deg: float         # italic slant of the letterform
     aspect: float            # width / height stretch
     lower_p: float           # how often this person draws a letter in lower case
@@ -62,10 +62,11 @@ class GloveUser:
     wobble_deg: float        # slow attitude wobble
     tremor_g: float          # physiological tremor, acceleration amplitude (8-12 Hz)
     pause_s: float           # pause between strokes
+    path_wobble: float       # hand-drawn imprecision of the path, fraction of the letter height
     blend: float             # how much one movement overlaps the next (0: stops at every corner)
     bias_g: tuple            # accelerometer zero-g offset per axis
     scale: tuple             # accelerometer sensitivity error per axis
-    noise_g: float           # white noise (sensor + glove vibration)
+    noise_g: float           # glove vibration while drawing, white at 50 Hz (plus the sensor's own 4 mg)
     rate_hz: float           # the Arduino loop's sampling rate
 
     def to_json(self) -> dict:
@@ -73,19 +74,26 @@ class GloveUser:
 
 
 def random_user(rng: np.random.Generator) -> GloveUser:
-    """A plausible person: letters 20-60 cm, speeds, slants, hand poses, glove fits and sensor errors."""
+    """A plausible person: letters 20-60 cm, tempo and effort, slants, hand poses, glove fits, sensor errors.
+
+    Most of what the accelerometer sees is the hand's translation: the wrist turns only a little as the hand
+    travels (real glove recordings integrate twice to the letter's shape), and the glove's board, loosely held
+    by the fabric, vibrates (tenths of a g at 50 Hz, far above the MPU-6050's own noise)."""
     u = rng.uniform
     size = float(u(0.2, 0.6))
-    return GloveUser(  # isochrony: people draw big letters faster, so durations vary less than sizes
-        size_m=size, speed_mps=size * float(u(1.0, 2.8)), t_min_s=float(u(0.08, 0.22)),
+    # isochrony: people draw big letters faster, so durations vary much less than sizes
+    return GloveUser(
+        size_m=size, tempo_s=float(u(0.3, 0.9) * (size / 0.4) ** 0.25), effort_g=float(u(0.8, 2.5)),
         slant_deg=float(rng.normal(0, 8)), aspect=float(u(0.75, 1.3)), lower_p=float(u(0, 0.3)),
         variant_p=float(u(0, 0.5)), style_seed=int(rng.integers(1 << 30)),
         plane_tilt_deg=float(rng.normal(0, 10)), pitch_deg=float(u(-50, 40)), roll_deg=float(rng.normal(0, 15)),
-        yaw_deg=float(rng.normal(0, 15)), mount_rpy_deg=tuple(float(x) for x in rng.normal(0, [8, 8, 10]) + [0, 0, BOARD_YAW_DEG]),
-        wrist_pitch_rad_m=float(u(0.0, 2.0)), wrist_roll_rad_m=float(u(-1.0, 1.0)),
-        wrist_yaw_rad_m=float(u(0.0, 1.5)), wobble_deg=float(u(0, 8)), tremor_g=float(u(0.002, 0.02)),
-        pause_s=float(u(0.0, 0.12)), blend=float(u(0.0, 0.6)), approach_m=float(u(0, 0.15)), bias_g=tuple(float(x) for x in rng.normal(0, [0.03, 0.03, 0.05])),
-        scale=tuple(float(x) for x in rng.normal(1, 0.02, 3)), noise_g=float(u(0.003, 0.02)),
+        yaw_deg=float(rng.normal(0, 15)),
+        mount_rpy_deg=tuple(float(x) for x in rng.normal(0, [8, 8, 10]) + [0, 0, BOARD_YAW_DEG]),
+        wrist_pitch_rad_m=float(u(-0.3, 0.8)), wrist_roll_rad_m=float(u(-0.5, 0.5)),
+        wrist_yaw_rad_m=float(u(-0.5, 0.5)), wobble_deg=float(u(0, 3)), tremor_g=float(u(0.002, 0.02)),
+        pause_s=float(u(0.0, 0.12)), path_wobble=float(u(0.005, 0.04)), blend=float(u(0.0, 0.6)),
+        approach_m=float(u(0, 0.15)), bias_g=tuple(float(x) for x in rng.normal(0, [0.03, 0.03, 0.05])),
+        scale=tuple(float(x) for x in rng.normal(1, 0.02, 3)), noise_g=float(u(0.02, 0.12)),
         rate_hz=float(u(46, 55)),
     )
 
@@ -155,16 +163,22 @@ def _min_jerk(points: np.ndarray, duration: float, rate: float) -> np.ndarray:
 
 def _power_law(points: np.ndarray, duration: float, rate: float) -> np.ndarray:
     """Travel along a curved piece with the two-thirds power law (speed ~ curvature^(-1/3)), starting and
-    ending at rest with minimum-jerk-like ramps: how people draw curves."""
+    ending at rest with minimum-jerk-like ramps: how people draw curves. The hand plans a smooth curve: the
+    font's polygon is rounded over a few centimetres and the speed changes over a tenth of the piece."""
+    if len(points) < 5:
+        return _min_jerk(points, duration, rate)
+    ends = points[[0, -1]]
+    points = gaussian_filter1d(points, 3.0, axis=0, mode="nearest")
+    points[[0, -1]] = ends
     seg = np.linalg.norm(np.diff(points, axis=0), axis=1)
     s = np.concatenate([[0], np.cumsum(seg)])
-    if len(points) < 5 or s[-1] < 1e-6:
+    if s[-1] < 1e-6 or np.any(seg < 1e-9):
         return _min_jerk(points, duration, rate)
     d1 = np.gradient(points, s, axis=0)
     d2 = np.gradient(d1, s, axis=0)
     curv = np.linalg.norm(np.cross(d1, d2), axis=1) / np.maximum(np.linalg.norm(d1, axis=1) ** 3, 1e-9)
-    curv = gaussian_filter1d(curv, 2)
-    v = np.clip(curv, 1.0 / s[-1], None) ** (-1.0 / 3.0)
+    width = max(3.0, 0.08 * len(points))
+    v = np.exp(gaussian_filter1d(np.log(np.clip(curv, 1.0 / s[-1], None) ** (-1.0 / 3.0)), width, mode="nearest"))
     ramp = np.clip(np.minimum(s, s[-1] - s) / (0.15 * s[-1]), 0, 1)
     v = v * (np.sin(0.5 * np.pi * ramp) ** 2 + 0.03)
     t = np.concatenate([[0], np.cumsum(seg / (0.5 * (v[1:] + v[:-1])))])
@@ -174,11 +188,24 @@ def _power_law(points: np.ndarray, duration: float, rate: float) -> np.ndarray:
     return np.column_stack([np.interp(tq, t, points[:, k]) for k in range(points.shape[1])])
 
 
-def _move(piece: np.ndarray, duration: float, rate: float) -> np.ndarray:
-    """A straight piece is one minimum-jerk move; a curved one follows the power law."""
+def _peak_accel(traj: np.ndarray, rate: float) -> float:
+    """The largest hand acceleration (m/s^2) along a trajectory, after the arm's low-pass."""
+    smooth = gaussian_filter1d(traj, 0.02 * rate, axis=0, mode="nearest")
+    acc = np.gradient(np.gradient(smooth, axis=0), axis=0) * rate**2
+    return float(np.linalg.norm(acc, axis=1).max())
+
+
+def _move(piece: np.ndarray, duration: float, rate: float, max_accel: float = np.inf) -> np.ndarray:
+    """A straight piece is one minimum-jerk move; a curved one follows the power law. A move that would need
+    more than `max_accel` (m/s^2, the user's effort) is slowed down: acceleration scales with 1/duration^2."""
     length = np.linalg.norm(np.diff(piece, axis=0), axis=1).sum()
     chord = np.linalg.norm(piece[-1] - piece[0])
-    return _min_jerk(piece, duration, rate) if chord > 0.97 * length else _power_law(piece, duration, rate)
+    law = _min_jerk if chord > 0.97 * length else _power_law
+    traj = law(piece, duration, rate)
+    peak = _peak_accel(traj, rate) if len(traj) > 4 else 0.0
+    if peak > max_accel:
+        traj = law(piece, duration * np.sqrt(peak / max_accel), rate)
+    return traj
 
 
 def _superpose(moves, blend: float, rate: float) -> np.ndarray:
@@ -200,9 +227,17 @@ def _superpose(moves, blend: float, rate: float) -> np.ndarray:
 
 def hand_trajectory(strokes: list[np.ndarray], user: GloveUser, rng: np.random.Generator,
                     rate: float = FINE_HZ) -> np.ndarray:
-    """The hand's path (N,3) in metres, world frame x right, y forward, z up, sampled at `rate`."""
+    """The hand's path (N,3) in metres, world frame x right, y forward, z up, sampled at `rate`.
+
+    Timing follows quasi-isochrony: a movement of length L lasts tempo * sqrt(L / letter height), so a
+    letter takes about a second or two whatever its size (bigger letters are drawn faster)."""
     size = user.size_m * rng.uniform(0.9, 1.1)
-    speed = user.speed_mps * rng.uniform(0.85, 1.15)
+    tempo = user.tempo_s * rng.uniform(0.85, 1.15)
+    a_max = user.effort_g * GRAVITY * rng.uniform(0.85, 1.15)
+
+    def duration(length: float, factor: float = 1.0) -> float:
+        return max(0.1, factor * tempo * np.sqrt(length / size))
+
     moves, prev = [], None  # (trajectory from rest to rest, pause after it)
     if rng.random() < 0.5 and user.approach_m > 0.01:  # clasped before reaching the first point
         first = np.array([strokes[0][0, 0] * size, 0, strokes[0][0, 1] * size])
@@ -210,18 +245,19 @@ def hand_trajectory(strokes: list[np.ndarray], user: GloveUser, rng: np.random.G
         prev = first + user.approach_m * rng.uniform(0.3, 1) * d / np.linalg.norm(d)
     for stroke in strokes:
         p = _resample_polyline(stroke * size, 0.01)
-        p = p + gaussian_filter1d(rng.normal(0, 0.04 * size, p.shape), 8, axis=0)  # hand-drawn wobble
         p3 = np.column_stack([p[:, 0], np.zeros(len(p)), p[:, 1]])
-        if prev is not None:  # travel through the air to the next stroke, a little off the plane
+        if prev is not None:  # travel through the air to the next stroke, a little off the plane, quickly
             mid = (prev + p3[0]) / 2 + [0, -rng.uniform(0.0, 0.04), 0]
             hop = _resample_polyline(np.vstack([prev, mid, p3[0]]), 0.01)
             d = np.linalg.norm(p3[0] - prev)
-            moves.append((_min_jerk(hop, user.t_min_s + d / (1.3 * speed), rate), user.pause_s * rng.uniform(0, 1.5)))
+            moves.append((_move(hop, duration(d, 0.7), rate, 1.3 * a_max), user.pause_s * rng.uniform(0, 1.5)))
         for piece in _split_at_corners(p3):
             length = np.linalg.norm(np.diff(piece, axis=0), axis=1).sum()
-            moves.append((_move(piece, user.t_min_s + length / speed, rate), rng.uniform(0.0, 0.03)))
+            moves.append((_move(piece, duration(length), rate, a_max), rng.uniform(0.0, 0.03)))
         prev = p3[-1]
     xyz = _superpose(moves, user.blend * rng.uniform(0.7, 1.3), rate)
+    wob = gaussian_filter1d(rng.normal(0, 1, xyz.shape), 0.12 * rate, axis=0, mode="nearest")
+    xyz = xyz + wob * [1, 0.5, 1] * (user.path_wobble * size / (wob.std(axis=0) + 1e-12))  # hand-drawn imprecision
     xyz = gaussian_filter1d(xyz, 0.02 * rate, axis=0, mode="nearest")  # the arm is a low-pass
     t = np.arange(len(xyz)) / rate
     f_tremor = rng.uniform(8, 12)
@@ -260,11 +296,14 @@ def _record(xyz: np.ndarray, attitude: Rotation, user: GloveUser, rng: np.random
     omega = (attitude[:-1].inv() * attitude[1:]).as_rotvec() * rate  # body rates, rad/s
     omega = np.degrees(np.vstack([omega, omega[-1:]]))
     # the clasp: recording starts/stops a little before or after the motion (negative = motion cut)
-    lead, tail = rng.uniform(-0.05, 0.08), rng.uniform(-0.05, 0.08)
+    lead, tail = rng.uniform(-0.05, 0.1), rng.uniform(-0.05, 0.1)
     pad = lambda a, k: np.vstack([np.repeat(a[:1], max(k, 0), 0), a[max(-k, 0):]])  # noqa: E731
     i0, i1 = int(lead * rate), int(tail * rate)
+    # the glove's board rattles on the fabric while the hand moves: vibration grows with the hand's acceleration
+    shake = np.clip(gaussian_filter1d(np.linalg.norm(acc, axis=1), 0.05 * rate) / (0.5 * GRAVITY), 0.1, 1.5)[:, None]
     f_sensor = pad(pad(f_sensor, i0)[::-1], i1)[::-1]
     omega = pad(pad(omega, i0)[::-1], i1)[::-1]
+    shake = pad(pad(shake, i0)[::-1], i1)[::-1]
     duration = len(f_sensor) / rate
     n = max(12, int(duration * user.rate_hz))
     t = (np.arange(n) + rng.uniform(-0.15, 0.15, n)) / user.rate_hz  # Arduino loop jitter
@@ -272,7 +311,8 @@ def _record(xyz: np.ndarray, attitude: Rotation, user: GloveUser, rng: np.random
     t_fine = np.arange(len(f_sensor)) / rate
     f = np.column_stack([np.interp(t, t_fine, f_sensor[:, k]) for k in range(3)])
     w = np.column_stack([np.interp(t, t_fine, omega[:, k]) for k in range(3)])
-    f = f * user.scale + user.bias_g + rng.normal(0, user.noise_g, f.shape)
+    vib = np.interp(t, t_fine, shake[:, 0])[:, None]
+    f = f * user.scale + user.bias_g + rng.normal(0, 1, f.shape) * (0.004 + user.noise_g * vib)
     counts = np.clip(np.round(f * COUNTS_PER_G), RAW_MIN, RAW_MAX)
     gyro = np.clip(np.round((w + rng.normal(0, 0.5, w.shape)) * GYRO_COUNTS_PER_DPS), RAW_MIN, RAW_MAX)
     return ImuRecording(accel=counts / COUNTS_PER_G, rate_hz=user.rate_hz, gyro=gyro / GYRO_COUNTS_PER_DPS,

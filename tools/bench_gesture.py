@@ -71,9 +71,12 @@ def main() -> int:
     neg = synthetic_non_gestures(len(sim) // 4, seed=args.seed + 2, symbols=skolj)
     held_sim = synthetic_dataset(skolj, 20, 2, seed=args.seed + 1000)
     held_neg = synthetic_non_gestures(200, seed=args.seed + 1001, symbols=skolj)
+    # the rejection threshold is calibrated on users left out of training (and out of the test users)
+    calib = synthetic_dataset(skolj, 10, 2, seed=args.seed + 3) + synthetic_non_gestures(100, seed=args.seed + 4,
+                                                                                         symbols=skolj)
 
     log("sim-to-real ...")
-    m_sim = train_strong(sim, negatives=neg, epochs=args.epochs, seed=args.seed)
+    m_sim = train_strong(sim, negatives=neg, epochs=args.epochs, seed=args.seed, calibration=calib)
     rows["sim-to-real SKOLJ"] = {"value": evaluate(m_sim, real)["accuracy"], "n": len(real)}
     rows["left-out sim users SKOLJ"] = {"value": evaluate(m_sim, held_sim)["accuracy"], "n": len(held_sim)}
 
@@ -81,7 +84,8 @@ def main() -> int:
         log(f"{name} ...")
         train = [r for r in real if _number(r) <= shots]
         test = [r for r in real if _number(r) > shots]
-        m = train_strong(sim + train, negatives=neg, epochs=args.epochs, seed=args.seed, real_weight=100.0)
+        m = train_strong(sim + train, negatives=neg, epochs=args.epochs, seed=args.seed, real_weight=100.0,
+                         calibration=calib)
         res = evaluate(m, test)
         rows[f"{name} + sim"] = {"value": res["accuracy"], "n": len(test), "rejected": res["rejected"]}
         threshold, m.threshold = m.threshold, 0.0
@@ -93,8 +97,10 @@ def main() -> int:
 
     log("all symbols, shipped model ...")
     shipped = default_model()
-    held_all = synthetic_dataset(G.SYMBOLS, 5, 1, seed=args.seed + 2000)
-    rows["left-out sim users ALL"] = {"value": evaluate(shipped, held_all)["accuracy"], "n": len(held_all)}
+    held_all = synthetic_dataset(G.SYMBOLS, 10, 1, seed=args.seed + 2000)
+    res_all = evaluate(shipped, held_all)
+    rows["left-out sim users ALL"] = {"value": res_all["accuracy"], "n": len(held_all)}
+    rows["left-out sim users ALL, falsely rejected"] = {"value": res_all["rejected"] / res_all["n"], "n": len(held_all)}
     rows["shipped model on shared real"] = {"value": evaluate(shipped, real)["accuracy"], "n": len(real),
                                             "note": "trained on these recordings too"}
 
@@ -103,6 +109,11 @@ def main() -> int:
         false_rej = np.mean([lab == REJECT for lab, _ in model.predict(real)])
         rows[f"non-gestures rejected ({label})"] = {"value": float(rej), "n": len(held_neg)}
         rows[f"real letters falsely rejected ({label})"] = {"value": float(false_rej), "n": len(real)}
+    rows["unseen sim users' letters falsely rejected (sim-only)"] = {
+        "value": float(np.mean([lab == REJECT for lab, _ in m_sim.predict(held_sim)])), "n": len(held_sim)}
+    held_all_neg = synthetic_non_gestures(200, seed=args.seed + 2001)
+    rows["non-gestures rejected (shipped)"] = {
+        "value": float(np.mean([lab == REJECT for lab, _ in shipped.predict(held_all_neg)])), "n": len(held_all_neg)}
 
     batch = held_all[:100]
     shipped.predict(batch[:4])
@@ -120,10 +131,10 @@ def main() -> int:
     if args.json:
         print(json.dumps(result))
         return 0
-    print(f"{'measure':44s} {'value':>8s} {'target':>8s}  n")
+    print(f"{'measure':54s} {'value':>8s} {'target':>8s}  n")
     for name, row in rows.items():
         tgt = TARGETS.get(name)
-        print(f"{name:44s} {row['value']:8.3f} {'' if tgt is None else ('<= ' if 'ms' in name else '>= ') + str(tgt):>8s}"
+        print(f"{name:54s} {row['value']:8.3f} {'' if tgt is None else ('<= ' if 'ms' in name else '>= ') + str(tgt):>8s}"
               f"  {row.get('n', row.get('n_test', ''))}")
     return 0
 
