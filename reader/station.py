@@ -312,21 +312,35 @@ class Station:
     def _close_char(self) -> None:
         r, img, box = self._read_current()
         ch = Character(self.char_t0, self.last_lit, img, r)
+        if r.confidence < self.min_confidence and not any(c.reading.confidence >= self.min_confidence
+                                                          for c in self.message.chars):
+            # light read only doubtfully before anything was read well: a passing light taken for the
+            # painting before it gave itself away (headlights, a beacon), not the start of a message
+            self.log(f"light at {ch.t0:.1f}-{ch.t1:.1f}s read only doubtfully as {r.symbol} ({r.confidence:.2f}); "
+                     "not taken as a character")
+            self._drop_char_tracks()
+            if not self.message.chars:
+                self.message = None
+            return
         self.message.chars.append(ch)
         self.log(f"character {len(self.message.chars)} at {ch.t0:.1f}-{ch.t1:.1f}s read as {r.symbol} "
                  f"({r.confidence:.2f})")
-        if r.symbol != NONE:
+        if r.symbol != NONE and r.confidence >= self.min_confidence:  # only a confident read says where it paints
             self.region = box if self.region is None else (min(self.region[0], box[0]), min(self.region[1], box[1]),
                                                            max(self.region[2], box[2]), max(self.region[3], box[3]))
+        self._drop_char_tracks()
+        text = self.message.text
+        rule = match_rule(text)
+        if rule and self.message.alarm is None and self.message.confidence >= self.min_confidence:
+            self._raise(text, rule, self.message.confidence, self.last_lit + self.char_gap_s, self.message.chars)
+
+    def _drop_char_tracks(self) -> None:
+        """The current character is done: forget its lights."""
         done = set(map(id, self.char_tracks))
         self.tracks = [tr for tr in self.tracks if id(tr) not in done]
         self.char_tracks = []
         self.char_t0 = None
         self.peeked = False
-        text = self.message.text
-        rule = match_rule(text)
-        if rule and self.message.alarm is None and self.message.confidence >= self.min_confidence:
-            self._raise(text, rule, self.message.confidence, self.last_lit + self.char_gap_s, self.message.chars)
 
     def _close_message(self, t: float) -> None:
         msg = self.message

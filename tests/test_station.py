@@ -84,3 +84,25 @@ def test_sign_alarms_at_once_its_digits_follow_as_an_update_and_bad_frames_are_s
     assert ch.reading.symbol == "X" and ch.t1 < digit.t0
     assert ch.t1 < first.time <= ch.t1 + 1.0 and first.time < digit.t0  # before the digit was painted
     assert update.time > last_stroke
+
+
+def test_a_doubtful_light_just_before_the_painting_does_not_join_the_message(tmp_path):
+    """A light wiggling for 0.7 s (a lamp on a moving car) 3 s before V is painted: it is followed like
+    any light, read only doubtfully, and dropped, so the message is V and V alarms (not 'IV', no rule)."""
+    import cv2
+    import numpy as np
+
+    from reader.composite import video_frames
+
+    video, _ = flight_video("V", tmp_path / "v.mp4", seed=4)
+    lines = []
+    st = Station(default_reader(), station="s", source=str(video), log=lines.append)
+    t = 0.0
+    for t, frame in video_frames(video):
+        if 2.0 <= t < 2.7:
+            k = (t - 2.0) / 0.7
+            cv2.circle(frame, (int(80 + 60 * k), int(280 + 25 * np.sin(14 * k))), 3, (255, 255, 255), -1)
+        st.feed(t, frame)
+    st.finish(t)
+    assert any("read only doubtfully" in ln and "light at 2.0-" in ln for ln in lines), lines
+    assert [m.text for m in st.messages] == ["V"] and [a.message for a in st.alarms] == ["V"]
