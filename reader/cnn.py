@@ -64,10 +64,11 @@ class Reading:
 class Reader:
     """A loaded CNN and the classes it outputs; `read` takes a composite image, `classify` crops."""
 
-    def __init__(self, net: ReaderNet, classes=CLASSES, card: dict | None = None):
+    def __init__(self, net: ReaderNet, classes=CLASSES, card: dict | None = None, aspect_gamma: float = 0.0):
         self.net = net.eval()
         self.classes = tuple(classes)
         self.card = card or {}
+        self.aspect_gamma = float(aspect_gamma)  # the crop normalisation it was trained with (locate.crop)
 
     @torch.no_grad()
     def classify(self, crops: np.ndarray) -> np.ndarray:
@@ -81,7 +82,7 @@ class Reader:
         bbox = L.locate(img, fg=fg)
         if bbox is None:
             return Reading(NONE, 1.0, ((NONE, 1.0),), None)
-        p = self.classify(L.crop(img, bbox, fg=fg)[None])[0]
+        p = self.classify(L.crop(img, bbox, fg=fg, aspect_gamma=self.aspect_gamma)[None])[0]
         order = np.argsort(p)[::-1][:k]
         top = tuple((self.classes[i], float(p[i])) for i in order)
         return Reading(top[0][0], top[0][1], top, tuple(int(v) for v in bbox))
@@ -93,9 +94,9 @@ class Reader:
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_name(path.name + ".tmp")
         save_file({k: v.contiguous() for k, v in self.net.state_dict().items()}, str(tmp),
-                  metadata={"classes": json.dumps(list(self.classes))})
+                  metadata={"classes": json.dumps(list(self.classes)), "crop_aspect_gamma": str(self.aspect_gamma)})
         tmp.replace(path)
-        card = dict(card or self.card, classes=list(self.classes),
+        card = dict(card or self.card, classes=list(self.classes), crop_aspect_gamma=self.aspect_gamma,
                     parameters=sum(p.numel() for p in self.net.parameters()))
         atomic_write_text(path.with_suffix(".json"), json.dumps(card, indent=1) + "\n")
         return path
@@ -122,9 +123,13 @@ class Reader:
             net.load_state_dict(state)
         except RuntimeError as e:
             raise InputError(f"{path}: weights do not fit the reader network: {str(e).splitlines()[0]}") from None
+        try:
+            gamma = float(meta.get("crop_aspect_gamma", 0.0))  # models from before it was recorded: square crops
+        except ValueError:
+            raise InputError(f"{path}: crop_aspect_gamma in its metadata is not a number") from None
         card_path = path.with_suffix(".json")
         card = read_json(card_path, "model card") if card_path.exists() else {}
-        return cls(net, classes, card)
+        return cls(net, classes, card, gamma)
 
 
 DEFAULT_MODEL = Path(__file__).resolve().parent.parent / "models" / "reader.safetensors"

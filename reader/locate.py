@@ -12,6 +12,7 @@ import numpy as np
 
 INPUT_SIZE = 64
 MARGIN = 0.12
+ASPECT_STRETCH_MAX = 3.0  # the most a crop widens the narrow side of a box
 
 
 def foreground(img: np.ndarray) -> np.ndarray:
@@ -90,17 +91,24 @@ def locate(img: np.ndarray, threshold: float | None = None, fg: np.ndarray | Non
     return int(x0), int(y0), int(max(1, x1 - x0)), int(max(1, y1 - y0))
 
 
-def crop(img: np.ndarray, bbox, size: int = INPUT_SIZE, fg: np.ndarray | None = None) -> np.ndarray:
-    """Square crop around `bbox` with a margin, as a (size,size) float32 image in 0..1 (the CNN input)."""
+def crop(img: np.ndarray, bbox, size: int = INPUT_SIZE, fg: np.ndarray | None = None,
+         aspect_gamma: float = 0.0) -> np.ndarray:
+    """Crop around `bbox` with a margin, as a (size,size) float32 image in 0..1 (the CNN input).
+
+    `aspect_gamma` 0 keeps the box's aspect (a square crop); g > 0 widens its narrow side by
+    (long / short) ** g (at most `ASPECT_STRETCH_MAX`): narrow stays narrower, but a letter foreshortened
+    by an oblique camera lands nearer the upright letter (perspective normalisation, part way)."""
     fg = foreground(img) if fg is None else fg
     x, y, w, h = bbox
     side = max(w, h) * (1 + 2 * MARGIN) + 4
     cx, cy = x + w / 2, y + h / 2
     s = size / side
-    M = np.float32([[s, 0, size / 2 - cx * s], [0, s, size / 2 - cy * s]])
-    if s < 0.5:  # shrink in two steps so thin trails are averaged, not skipped
+    stretch = min(ASPECT_STRETCH_MAX, (max(w, h) / max(1, min(w, h))) ** aspect_gamma)
+    sx, sy = (s * stretch, s) if w < h else (s, s * stretch)
+    M = np.float32([[sx, 0, size / 2 - cx * sx], [0, sy, size / 2 - cy * sy]])
+    if min(sx, sy) < 0.5:  # shrink in two steps so thin trails are averaged, not skipped
         half = cv2.resize(fg, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA)
-        M = np.float32([[2 * s, 0, M[0, 2]], [0, 2 * s, M[1, 2]]])
+        M = np.float32([[2 * sx, 0, M[0, 2]], [0, 2 * sy, M[1, 2]]])
         fg = half
     out = cv2.warpAffine(fg, M, (size, size), flags=cv2.INTER_AREA, borderValue=0)
     return normalise(out)

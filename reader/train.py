@@ -16,17 +16,39 @@ from . import trainset as TS
 POOL_BATCHES = 3  # the first epoch draws its batches from this many batches of arrived samples
 
 
-def _augment(xb: torch.Tensor, g: torch.Generator) -> torch.Tensor:
-    """Per-sample small affine jitter (scale, rotation, shift) and exposure gamma: cheap extra variety."""
+# per-sample augmentation of the crops: label-preserving affine jitter (what a different camera or hand
+# does to a drawn letter) and exposure gamma
+AUG = {"scale": 0.1, "rot_deg": 5.0, "shift": 0.075, "squash": (1.0, 1.0), "shear": 0.0, "gamma": 0.4}
+
+
+def _augment(xb: torch.Tensor, g: torch.Generator, aug: dict | None = None) -> torch.Tensor:
+    """Per-sample affine jitter (scale, anisotropic squash of either axis, shear, rotation, shift) and
+    exposure gamma: cheap extra variety of camera angles, hands and exposures."""
+    a = AUG if aug is None else aug
     b = xb.shape[0]
-    scale = 1 + (torch.rand(b, generator=g) - 0.5) * 0.2
-    rot = (torch.rand(b, generator=g) - 0.5) * np.radians(10)
-    shift = (torch.rand(b, 2, generator=g) - 0.5) * 0.15
-    cos, sin = torch.cos(rot) / scale, torch.sin(rot) / scale
-    theta = torch.stack([torch.stack([cos, -sin, shift[:, 0]], 1), torch.stack([sin, cos, shift[:, 1]], 1)], 1)
+    u = lambda *shape: torch.rand(*shape, generator=g) - 0.5  # noqa: E731
+    scale = 1 + u(b) * 2 * a["scale"]
+    rot = u(b) * 2 * np.radians(a["rot_deg"])
+    shift = u(b, 2) * 2 * a["shift"]
+    lo, hi = np.log(a["squash"][0]), np.log(a["squash"][1])
+    squash = torch.exp(lo + (u(b) + 0.5) * (hi - lo))
+    horizontal = torch.rand(b, generator=g) < 0.75  # oblique cameras narrow letters more often than they flatten them
+    sx = torch.where(horizontal, squash, torch.ones(b)) * scale
+    sy = torch.where(horizontal, torch.ones(b), squash) * scale
+    shear = u(b) * 2 * a["shear"]
+    cos, sin = torch.cos(rot), torch.sin(rot)
+    # inverse map (output -> input) of rotate(scale(shear(x)))
+    m00, m01, m10, m11 = cos * sx, -sin * sy + cos * sx * shear, sin * sx, cos * sy + sin * sx * shear
+    det = m00 * m11 - m01 * m10
+    theta = torch.stack([torch.stack([m11 / det, -m01 / det, shift[:, 0]], 1),
+                         torch.stack([-m10 / det, m00 / det, shift[:, 1]], 1)], 1)
     grid = F.affine_grid(theta, list(xb.shape), align_corners=False)
+    if a.get("keystone", 0) > 0:  # a camera above, below or beside the letter: its near side drawn larger
+        k = u(b, 2) * 2 * a["keystone"]
+        w = 1 + k[:, 0, None, None] * grid[..., 0] + k[:, 1, None, None] * grid[..., 1]
+        grid = grid / w.unsqueeze(-1)
     out = F.grid_sample(xb, grid, align_corners=False, padding_mode="zeros")
-    gamma = torch.exp((torch.rand(b, 1, 1, 1, generator=g) - 0.5) * 0.8)
+    gamma = torch.exp(u(b, 1, 1, 1) * 2 * a["gamma"])
     return out.clamp(0, 1) ** gamma
 
 
@@ -41,7 +63,7 @@ def _step(net, opt, sched, loss_fn, xb, yb, g) -> float:
     loss.backward()
     opt.step()
     sched.step()
-    return float(loss)
+    return loss.item()
 
 
 def fit(parts: Iterable[dict], total: int, epochs: int, seed: int = 0, progress: bool = True,
@@ -104,7 +126,7 @@ def train_reader(out, samples_per_class: int = 1000, epochs: int = 10, seed: int
     torch.set_num_threads(threads)
     ex = executor if executor is not None else Executor("local", 1, progress=progress)
     try:
-        specs = TS.chunk_specs(samples_per_class, seed=seed)
+        specs = TS.chunk_specs(samples_per_class, seed=seed, true_box=True)
         total = samples_per_class * len(CLASSES)
         net, losses = fit(ex.imap(TS.render_chunk, specs, desc="render trails", failures="raise"), total, epochs,
                           seed, progress)
@@ -116,7 +138,7 @@ def train_reader(out, samples_per_class: int = 1000, epochs: int = 10, seed: int
     finally:
         if executor is None:
             ex.close()
-    reader = Reader(net, CLASSES)
+    reader = Reader(net, CLASSES, aspect_gamma=TS.CROP_ASPECT_GAMMA)
     card = {
         "model": "ReaderNet", "input": "64x64 crop from reader.locate.crop", "classes": list(CLASSES),
         "data": {"generator": "reader.trainset.render_chunk tasks (fast trail renderer: random camera yaw, pitch, "
@@ -127,7 +149,13 @@ def train_reader(out, samples_per_class: int = 1000, epochs: int = 10, seed: int
                  "train_conditions": _jsonable(TS.TRAIN),
                  "held_out_conditions": _jsonable(TS.HELD_OUT), "seed": seed,
                  "validation_seed": seed + 10_000, "held_out_seed": seed + 20_000,
-                 "augmentation": "per-sample affine jitter (scale 0.9-1.1, rotation 5 deg, shift), gamma"},
+                 "label_preserving": {"glow_sigma_max_of_letter_height": TS.GLOW_MAX_FRAC,
+                                      "true_box_when_locate_misses": "a training letter that locate missed "
+                                      "or mixed with clutter (box overlap < 0.5) is cropped at its true box"},
+                 "crop_aspect_gamma": TS.CROP_ASPECT_GAMMA,
+                 "augmentation": {"what": "per-sample crop jitter: scale, anisotropic squash of one axis (x 3 "
+                                          "times in 4), shear, rotation, shift, keystone (perspective), gamma",
+                                  **{k: list(v) if isinstance(v, tuple) else v for k, v in AUG.items()}}},
         "seed": seed, "epochs": epochs, "command": command,
         "executor": {"spec": ex.spec, "workers": workers},
         "epoch_loss": [round(v, 4) for v in losses],

@@ -22,6 +22,8 @@ from .camera import Camera
 from .cnn import CLASSES, NONE
 
 MAX_SIDE = 256
+CROP_ASPECT_GAMMA = 0.5  # the crop normalisation the reader is trained with (see `locate.crop`)
+GLOW_MAX_FRAC = 0.05  # glow sigma at most this fraction of the letter's pixel height (label-preserving)
 FONTS = ("futural", "futural", "futuram", "rowmans", "rowmand", "timesr", "timesi")
 TRAIN = {"yaw_deg": (-50, 50), "pitch_deg": (-20, 35), "char_px": (36, 320), "hfov_deg": (35, 95),
          "k1": (-0.3, 0.15), "noise": (0.0, 0.06), "fonts": FONTS}
@@ -106,7 +108,8 @@ def _draw_trail(shape, pieces, rng, scale_px: float, zoom: float = 1.0) -> np.nd
         if len(q) >= 2:
             cv2.polylines(layer, [np.round(q * 4).astype(np.int32).reshape(-1, 1, 2)], False, 1.0, core,
                           cv2.LINE_AA, shift=2)
-    sigma = max(0.6, rng.uniform(1.0, 5.0) * zoom)
+    # the glow stays narrower than the strokes are apart, so a far letter is blurred but still that letter
+    sigma = max(0.6, min(rng.uniform(1.0, 5.0) * zoom, GLOW_MAX_FRAC * scale_px))
     glow = cv2.GaussianBlur(layer, (0, 0), sigma) * rng.uniform(1.0, 2.5)
     bright = np.exp(rng.uniform(np.log(0.25), np.log(3.0)))
     return np.clip(np.maximum(layer, glow) * bright, 0, 1)
@@ -151,8 +154,9 @@ def _clutter(img: np.ndarray, rng, streaks: bool = True) -> None:
             cv2.circle(img, (int(a[0]) % w, int(a[1]) % h), int(rng.integers(2, 7)), v, -1, cv2.LINE_AA)
 
 
-def render_composite(name: str | None, rng, cond=TRAIN) -> np.ndarray:
-    """A float32 (H, W) long exposure (0..1) of symbol `name` (None = clutter only) seen by a random camera.
+def render_composite(name: str | None, rng, cond=TRAIN, with_box: bool = False):
+    """A float32 (H, W) long exposure (0..1) of symbol `name` (None = clutter only) seen by a random camera;
+    with `with_box`, also the trail's true [x, y, w, h] (None for clutter only).
 
     Only a window around the symbol is rendered (its pixel scale is the real one)."""
     cam, char_px = random_camera(rng, cond)
@@ -173,7 +177,13 @@ def render_composite(name: str | None, rng, cond=TRAIN) -> np.ndarray:
         c = (allp.min(axis=0) + allp.max(axis=0)) / 2
         off = rng.uniform(-0.08, 0.08, 2) * side
         pieces = [(p - c) * zoom + side / 2 + off for p in pieces]
+        allp = np.clip(np.vstack([p for p in pieces if len(p)]), 0, side - 1)
+        pad = 0.05 * (allp.max(axis=0) - allp.min(axis=0)).max() + 2  # the core and some glow
+        lo, hi = np.maximum(allp.min(axis=0) - pad, 0), np.minimum(allp.max(axis=0) + pad, side - 1)
+        box = (int(lo[0]), int(lo[1]), int(max(1, hi[0] - lo[0])), int(max(1, hi[1] - lo[1])))
         img = np.maximum(img, _draw_trail(img.shape, pieces, rng, char_px * zoom, zoom))
+    else:
+        box = None
     _clutter(img, rng)
     noise = _uniform(rng, cond["noise"])
     haze = np.abs(rng.standard_normal(img.shape, dtype=np.float32)) * np.float32(noise)
@@ -182,23 +192,36 @@ def render_composite(name: str | None, rng, cond=TRAIN) -> np.ndarray:
     img = img + haze
     if rng.random() < 0.5:  # codec and focus blur
         img = cv2.GaussianBlur(img, (0, 0), rng.uniform(0.4, 1.5))
-    return np.clip(img, 0, 1)
+    img = np.clip(img, 0, 1)
+    return (img, box) if with_box else img
 
 
-def sample(label: str, rng, cond=TRAIN) -> np.ndarray:
-    """One CNN input (64x64) for `label`, through the real locate + crop."""
-    img = render_composite(None if label == NONE else label, rng, cond)
+def _iou(a, b) -> float:
+    ax1, ay1, bx1, by1 = a[0] + a[2], a[1] + a[3], b[0] + b[2], b[1] + b[3]
+    iw, ih = max(0, min(ax1, bx1) - max(a[0], b[0])), max(0, min(ay1, by1) - max(a[1], b[1]))
+    inter = iw * ih
+    return inter / max(1, a[2] * a[3] + b[2] * b[3] - inter)
+
+
+def sample(label: str, rng, cond=TRAIN, true_box: bool = False, aspect_gamma: float = CROP_ASPECT_GAMMA
+           ) -> np.ndarray:
+    """One CNN input (64x64) for `label`, through the real locate + crop.
+
+    With `true_box` (training), a symbol that locate missed or mixed up with clutter (box overlap < 0.5)
+    is cropped at its true box instead: the label then matches what the crop shows."""
+    img, box = render_composite(None if label == NONE else label, rng, cond, with_box=True)
     u8 = (img * 255).astype(np.uint8)
     bbox = L.locate(u8)
-    if bbox is None:
+    s = u8.shape[0]
+    if label != NONE and true_box and (bbox is None or _iou(bbox, box) < 0.5):
+        bbox = box
+    elif bbox is None:
         if label != NONE:  # the trail was too faint to find: use the middle of the window
-            s = u8.shape[0]
             bbox = (s // 4, s // 4, s // 2, s // 2)
         else:
-            s = u8.shape[0]
             x, y = rng.integers(0, s // 2, 2)
             bbox = (int(x), int(y), s // 2, s // 2)
-    return L.crop(u8, bbox)
+    return L.crop(u8, bbox, aspect_gamma=aspect_gamma)
 
 
 CHUNK_PER_CLASS = 4  # samples of every class per rendering task
@@ -216,28 +239,33 @@ def render_chunk(spec: dict) -> dict:
     X = np.empty((n, L.INPUT_SIZE, L.INPUT_SIZE), np.float32)
     y = (np.arange(start, start + n) % len(classes)).astype(np.int64)
     for j in range(n):
-        X[j] = sample(classes[y[j]], rng, cond)
+        X[j] = sample(classes[y[j]], rng, cond, true_box=bool(spec.get("true_box", False)),
+                      aspect_gamma=float(spec.get("aspect_gamma", CROP_ASPECT_GAMMA)))
     return {"index": spec["index"], "start": start, "X": X, "y": y}
 
 
 def chunk_specs(n_per_class: int, seed: int = 0, classes=CLASSES, cond=TRAIN,
-                per_class: int = CHUNK_PER_CLASS) -> list[dict]:
+                per_class: int = CHUNK_PER_CLASS, true_box: bool = False,
+                aspect_gamma: float = CROP_ASPECT_GAMMA) -> list[dict]:
     """The rendering tasks of a dataset of `n_per_class` samples of every class, in order."""
     from painter.executor import chunks
 
     return chunks(n_per_class * len(classes), per_class * len(classes), seed,
-                  classes=list(classes), cond={k: tuple(v) for k, v in cond.items()})
+                  classes=list(classes), cond={k: tuple(v) for k, v in cond.items()}, true_box=true_box,
+                  aspect_gamma=float(aspect_gamma))
 
 
 def make_dataset(n_per_class: int, seed: int = 0, classes=CLASSES, progress: bool = False, cond=TRAIN,
-                 executor=None, per_class: int = CHUNK_PER_CLASS):
+                 executor=None, per_class: int = CHUNK_PER_CLASS, true_box: bool = False,
+                 aspect_gamma: float = CROP_ASPECT_GAMMA):
     """(X, y): n_per_class samples of every class, reproducible from `seed`, rendered as `render_chunk`
     tasks on `executor` (a `painter.executor.Executor`; default: here, one task after another).
 
-    The same arrays whatever executor and however many workers rendered them."""
+    The same arrays whatever executor and however many workers rendered them. `true_box`: see `sample`;
+    `aspect_gamma`: the crop normalisation (`locate.crop`), the reader's own when it is scored."""
     from painter.executor import Executor
 
-    specs = chunk_specs(n_per_class, seed, classes, cond, per_class)
+    specs = chunk_specs(n_per_class, seed, classes, cond, per_class, true_box, aspect_gamma)
     total = n_per_class * len(classes)
     X = np.empty((total, L.INPUT_SIZE, L.INPUT_SIZE), np.float32)
     y = np.empty(total, np.int64)

@@ -33,6 +33,10 @@ def test_safetensors_round_trip_keeps_the_predictions(tmp_path, reader):
     again = Reader.load(path)
     assert np.allclose(reader.classify(X), again.classify(X), atol=1e-6)
     assert json.loads(path.with_suffix(".json").read_text())["note"] == "copy"
+    assert again.aspect_gamma == reader.aspect_gamma  # the crop normalisation travels with the weights
+    other = Reader(again.net, again.classes, aspect_gamma=0.5 if reader.aspect_gamma == 0 else 0.0)
+    Reader.load(other.save(tmp_path / "g.safetensors"))
+    assert Reader.load(tmp_path / "g.safetensors").aspect_gamma == other.aspect_gamma != reader.aspect_gamma
 
 
 def test_a_pickled_model_is_refused(tmp_path):
@@ -44,7 +48,7 @@ def test_a_pickled_model_is_refused(tmp_path):
 
 def test_shipped_model_reads_trails_it_never_saw(reader):
     # fresh random cameras, fonts, wobble and clutter (seeds never used in training)
-    X, y = TS.make_dataset(2, seed=4242)
+    X, y = TS.make_dataset(2, seed=4242, aspect_gamma=reader.aspect_gamma)
     pred = reader.classify(X).argmax(1)
     assert (pred == y).mean() >= 0.85
 

@@ -61,3 +61,21 @@ def test_trail_renderer_is_reproducible_and_draws_the_symbol():
     empty = TS.render_composite(None, np.random.default_rng(7))
     assert np.array_equal(a, b)
     assert (a > 0.5).sum() > 3 * max(1, (empty > 0.5).sum())
+
+
+def _lit_extent(c, axis):
+    cols = np.nonzero(c.max(axis=axis) > 0.5)[0]
+    return cols[-1] - cols[0] + 1
+
+
+def test_aspect_normalised_crop_widens_narrow_boxes_but_keeps_their_order():
+    img = _sky()
+    cv2.line(img, (300, 100), (300, 240), (230, 230, 230), 3, cv2.LINE_AA)  # an I: narrow and tall
+    cv2.rectangle(img, (420, 100), (455, 240), (230, 230, 230), 3, cv2.LINE_AA)  # a narrow box letter
+    thin, wide = (295, 95, 11, 150), (415, 95, 46, 150)
+    square = [_lit_extent(L.crop(img, b), 0) for b in (thin, wide)]
+    normed = [_lit_extent(L.crop(img, b, aspect_gamma=0.5), 0) for b in (thin, wide)]
+    assert normed[0] > square[0] and normed[1] > square[1]  # the narrow side is widened
+    assert normed[0] < normed[1] < 0.9 * L.INPUT_SIZE  # ... but a thinner letter stays thinner
+    tall = _lit_extent(L.crop(img, wide, aspect_gamma=0.5), 1)
+    assert normed[1] < tall  # and narrower than it is tall

@@ -48,7 +48,7 @@ VIDEO_CAMERAS = {
 
 
 def held_out_accuracy(reader: Reader, n: int, seed: int = 777) -> dict:
-    X, y = TS.make_dataset(n, seed=seed, cond=TS.HELD_OUT, classes=tuple(SYMBOLS))
+    X, y = TS.make_dataset(n, seed=seed, cond=TS.HELD_OUT, classes=tuple(SYMBOLS), aspect_gamma=reader.aspect_gamma)
     pred = reader.classify(X).argmax(1)
     truth = np.array([CLASSES.index(SYMBOLS[i]) for i in y])
     per = {s: float((pred[truth == CLASSES.index(s)] == CLASSES.index(s)).mean()) for s in SYMBOLS}
