@@ -215,7 +215,8 @@ def evaluate(trials: int = 20, letters: str = "ALL", gestures: str = "synthetic"
         "median_time_to_alarm_s": round(float(np.median(tta)), 3) if tta else None,
         "alarm_trials": len(tta),
         "expected_alarms": int(sum(match_rule(r["symbol"]) is not None for r in pos)),
-        # a painted symbol that alarmed under another rule (or none expected): e.g. a peek at half a letter
+        # a gestured symbol whose trial alarmed under another rule (or where none was due): a gesture
+        # misrecognised as a sign, or a station that read half a letter as one
         "wrong_alarms": int(sum(r["alarm_rule"] is not None and r["alarm_rule"] != match_rule(r["symbol"])
                                 for r in pos)),
         "per_symbol": {s: {"n": d["n"], "roundtrip_accuracy": round(d["ok"] / d["n"], 4)}
