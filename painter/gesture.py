@@ -138,7 +138,7 @@ class GestureModel:
 
         from . import gestnet
         threads = torch.get_num_threads()
-        torch.set_num_threads(1 if len(recs) < 16 else min(threads, 2))  # small convolutions: threads cost more
+        torch.set_num_threads(1)  # convolutions this small: a second thread costs more than it gives
         try:
             proba = gestnet.predict_proba(self.estimator, recs)
         finally:

@@ -57,8 +57,11 @@ def test_rf_learns_simulated_users_and_rejects_non_gestures(small_sets):
 
 def test_strong_model_trains_in_seconds_and_round_trips_without_pickle(small_sets, tmp_path):
     train, test, neg = small_sets
-    model = train_strong(train, negatives=neg, epochs=30, width=16, seed=0)
+    calibration = synthetic_dataset("SOL", users=3, per_user=2, seed=42) + synthetic_non_gestures(12, seed=43,
+                                                                                                 symbols="SOL")
+    model = train_strong(train, negatives=neg, epochs=30, width=16, seed=0, calibration=calibration, frr=0.05)
     assert model.kind == "strong" and model.classes[-1] == REJECT
+    assert model.card["n_calibration"] == len(calibration) and model.card["calibration_false_rejection"] <= 0.1
     res = evaluate(model, test)
     assert res["accuracy"] > 0.6
     rejected = np.mean([lab == REJECT for lab, _ in model.predict(synthetic_non_gestures(40, seed=77, symbols="SOL"))])
@@ -121,3 +124,28 @@ def test_cli_synth_train_eval_classify(tmp_path, capsys):
     assert rc == 2 and len(err.strip().splitlines()) == 1
     rc, _, err = run("gesture", "synth", "--users", "0", "--out", tmp_path / "x")
     assert rc == 2 and "--users" in err
+
+
+def test_gravity_frame_puts_the_mean_on_z_and_keeps_every_sample_length():
+    import torch
+
+    from painter.gestnet import gravity_frame
+
+    rng = np.random.default_rng(3)
+    x = torch.from_numpy(rng.normal(0, 0.3, (4, 3, 40)) + rng.normal(0, 1, (4, 3, 1))).float()
+    y = gravity_frame(x)
+    m = y.mean(dim=2)
+    np.testing.assert_allclose(m[:, :2].numpy(), 0, atol=1e-5)
+    np.testing.assert_allclose(m[:, 2].numpy(), x.mean(dim=2).norm(dim=1).numpy(), rtol=1e-5)
+    np.testing.assert_allclose(y.norm(dim=1).numpy(), x.norm(dim=1).numpy(), rtol=1e-5)
+
+
+def test_rejection_is_one_threshold_on_the_best_symbol(small_sets):
+    train, test, neg = small_sets
+    model = train_rf(train, negatives=neg, n_estimators=30)
+    proba = model.predict_proba(test)
+    sym = [i for i, c in enumerate(model.classes) if c != REJECT]
+    model.threshold = float(np.median(proba[:, sym].max(axis=1)))
+    labels = [lab for lab, _ in model.predict(test)]
+    below = proba[:, sym].max(axis=1) < model.threshold
+    assert [lab == REJECT for lab in labels] == list(below) and 0 < below.sum() < len(test)

@@ -71,6 +71,19 @@ def test_simulated_gesture_is_physical_and_round_trips_the_paper_format(tmp_path
         np.testing.assert_array_equal(load_recording(tmp_path / "S_1.csv").accel, rec.accel)
 
 
+def test_simulated_hand_moves_within_the_users_effort_and_draws_a_letter_in_seconds():
+    from painter.glovesim import hand_trajectory, letterform
+
+    rng = np.random.default_rng(8)
+    for _ in range(8):
+        user = random_user(rng)
+        xyz = hand_trajectory(letterform("S", user, rng), user, rng)
+        acc = np.gradient(np.gradient(xyz, axis=0), axis=0) * 250.0**2
+        # overlapping submovements can add up a little beyond one movement's limit, never to several g
+        assert np.linalg.norm(acc, axis=1).max() < 1.6 * user.effort_g * 9.81 * 1.15
+        assert 0.4 < len(xyz) / 250.0 < 4.0
+
+
 def test_simulator_draws_every_symbol_and_users_differ(tmp_path):
     recs = synthetic_dataset(G.SYMBOLS, users=1, per_user=1, seed=3)
     assert [r.label for r in recs] == list(G.SYMBOLS)

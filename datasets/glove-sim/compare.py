@@ -34,6 +34,32 @@ def spectrum(recs, n_fft=64):
     return np.fft.rfftfreq(n_fft, 1 / 50.0), np.mean(out, axis=0)
 
 
+def _smooth(a):
+    from scipy.signal import butter, filtfilt
+    b, c = butter(3, 0.2)
+    return filtfilt(b, c, a, axis=0, padlen=min(9, len(a) - 1))
+
+
+def plane_and_vibration(recs):
+    """Per gesture: the sensor axis most normal to the drawing plane (least-variance direction of the smoothed
+    motion, absolute components) and the vibration (sd of what the paper's low-pass removes), per axis."""
+    normal, vib = [], []
+    for r in recs:
+        sm = _smooth(r.accel)
+        vib.append((r.accel - sm).std(axis=0))
+        normal.append(np.abs(np.linalg.eigh(np.cov((sm - sm.mean(axis=0)).T))[1][:, 0]))
+    return np.mean(normal, axis=0), np.mean(vib, axis=0)
+
+
+def path_in_plane(rec):
+    """The hand's path in the sensor's y-z plane by integrating the gravity-removed motion twice (velocity
+    forced to zero at both ends): a rough picture of the letter as drawn, exact only without rotation."""
+    acc = (_smooth(rec.accel) - rec.accel.mean(axis=0)) * 9.81
+    v = np.cumsum(acc, axis=0) / rec.rate_hz
+    v -= np.linspace(0, 1, len(v))[:, None] * v[-1]
+    return np.cumsum(v, axis=0) / rec.rate_hz
+
+
 def summary(recs):
     lens = np.array([len(r) for r in recs])
     means = np.array([r.accel.mean(axis=0) for r in recs])
@@ -42,7 +68,10 @@ def summary(recs):
             "length_p5_p95": [float(x) for x in np.percentile(lens, [5, 95])],
             "axis_mean": means.mean(axis=0).round(3).tolist(), "axis_mean_spread": means.std(axis=0).round(3).tolist(),
             "axis_std": spreads.mean(axis=0).round(3).tolist(),
-            "clipped_fraction": float(np.mean([np.mean(np.abs(r.accel) >= 1.9999) for r in recs]))}
+            "clipped_fraction": float(np.mean([np.mean(np.abs(r.accel) >= 1.9999) for r in recs])),
+            "plane_normal_axis_abs": plane_and_vibration(recs)[0].round(3).tolist(),
+            "vibration_sd": plane_and_vibration(recs)[1].round(3).tolist(),
+            "duration_s_mean": float(np.mean([len(r) / r.rate_hz for r in recs]))}
 
 
 def main():
@@ -56,7 +85,7 @@ def main():
 
     real = load_folder(REAL)
     sim = synthetic_dataset(sorted({r.label for r in real}), args.users, 1, seed=args.seed)
-    fig, ax = plt.subplots(2, 4, figsize=(16, 7))
+    fig, ax = plt.subplots(3, 4, figsize=(16, 10.5))
     ax = ax.ravel()
     bins = np.arange(0, 260, 8)
     ax[0].hist([len(r) for r in real], bins, density=True, alpha=0.6, label="real")
@@ -77,6 +106,15 @@ def main():
     ax[7].set_xlabel("Hz")
     ax[7].set_title("mean amplitude spectrum of the motion")
     ax[7].legend()
+    for k, letter in enumerate(sorted({r.label for r in real})[:4]):
+        for r in [r for r in real if r.label == letter][:3]:
+            p = path_in_plane(r)
+            ax[8 + k].plot(p[:, 1], p[:, 2], color="C0", alpha=0.8)
+        for r in [r for r in sim if r.label == letter][:3]:
+            p = path_in_plane(r)
+            ax[8 + k].plot(p[:, 1], p[:, 2], color="C1", alpha=0.8)
+        ax[8 + k].set_aspect("equal", "datalim")
+        ax[8 + k].set_title(f"{letter}: motion integrated twice, y-z (m)")
     fig.suptitle(f"glove simulator ({args.users} users, seed {args.seed}) vs. the paper's {len(real)} real recordings")
     fig.tight_layout()
     buf = io.BytesIO()

@@ -199,7 +199,13 @@ def cmd_train(args) -> int:
             "seed": args.seed, "command": "dronelight " + shlex.join(sys.argv[1:])}
     kw = {"card": card}
     if args.model == "strong":
-        kw.update(epochs=args.epochs, real_weight=args.real_weight)
+        # the rejection threshold is calibrated on simulated users who are not in the training set
+        n_cal = max(4, args.synthetic_users // 10) if args.synthetic_users else 0
+        calibration = (synthetic_dataset(letters, n_cal, 1, seed=args.seed + 104729)
+                       + synthetic_non_gestures(max(40, n_cal * len(letters) // 4), seed=args.seed + 104723,
+                                                symbols=letters)) if n_cal else None
+        card["data"]["calibration_users"] = n_cal
+        kw.update(epochs=args.epochs, real_weight=args.real_weight, calibration=calibration)
         if not args.json:
             kw["progress"] = lambda ep, loss: info(f"epoch {ep}/{args.epochs} loss {loss:.3f}")
     model = train(recs, model=args.model, seed=args.seed, negatives=negatives, **kw)
