@@ -1,0 +1,43 @@
+"""The reader's crop augmentation does what its recipe says: squash narrows one axis, keystone widens one
+side, no jitter leaves the crop as it was."""
+import numpy as np
+import torch
+
+from reader import train as T
+
+STILL = {"scale": 0.0, "rot_deg": 0.0, "shift": 0.0, "squash": (1.0, 1.0), "shear": 0.0, "keystone": 0.0,
+         "gamma": 0.0}
+
+
+def _square():
+    x = torch.zeros(8, 1, 64, 64)
+    x[:, :, 16:48, 16:48] = 1.0
+    return x
+
+
+def _width(img, rows=slice(None)):
+    cols = np.nonzero(img[rows].max(axis=0) > 0.5)[0]
+    return cols[-1] - cols[0] + 1
+
+
+def test_no_jitter_leaves_the_crop_as_it_was():
+    x = _square()
+    out = T._augment(x, torch.Generator().manual_seed(0), STILL)
+    assert torch.allclose(out, x, atol=1e-4)
+
+
+def test_squash_narrows_one_axis_by_its_factor():
+    out = T._augment(_square(), torch.Generator().manual_seed(1), dict(STILL, squash=(0.5, 0.5)))[:, 0].numpy()
+    for img in out:
+        w, h = _width(img), _width(img.T)
+        assert sorted((w, h)) == [16, 32] or abs(min(w, h) - 16) <= 1 and abs(max(w, h) - 32) <= 1
+
+
+def test_keystone_draws_one_side_larger():
+    out = T._augment(_square(), torch.Generator().manual_seed(2), dict(STILL, keystone=0.3))[:, 0].numpy()
+    changed = 0
+    for img in out:
+        top, bottom = _width(img, slice(17, 20)), _width(img, slice(44, 47))
+        left, right = _width(img.T, slice(17, 20)), _width(img.T, slice(44, 47))
+        changed += abs(top - bottom) >= 2 or abs(left - right) >= 2
+    assert changed >= 6  # a random tilt each; nearly all visibly so
