@@ -150,6 +150,8 @@ class GestureModel:
 
     #: how strongly a gesture right on one of the user's own recordings is pulled to its symbol
     EXEMPLAR_GAIN = 100.0
+    #: a gesture this close (exemplar kernel) to one of the user's recordings of its symbol is never rejected
+    BYPASS = 0.5
 
     def _exemplar_boost(self, proba: np.ndarray, kern: np.ndarray) -> np.ndarray:
         """Pull each gesture toward the symbols of the user's own recordings it lies close to (paper features):
@@ -183,7 +185,7 @@ class GestureModel:
         out = []
         for p, kern in zip(proba, near):
             best = int(sym[np.argmax(p[sym])])
-            if p[best] < self.threshold and kern[best] < 0.05:
+            if p[best] < self.threshold and kern[best] < self.BYPASS:
                 out.append((REJECT, float(1 - p[best])))
             else:
                 out.append((self.classes[best], float(p[best])))
