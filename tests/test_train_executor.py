@@ -5,6 +5,7 @@ import sys
 
 import numpy as np
 import pytest
+import torch
 
 from painter.executor import Executor
 from reader import trainset as TS
@@ -37,12 +38,17 @@ def _train(out, *extra):
                         "--epochs", "1", "--seed", "4", "--threads", "1", "--json", *extra],
                        capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stderr
-    return out.read_bytes()
+    from safetensors import safe_open
+
+    with safe_open(str(out), framework="pt") as f:  # the header's key order may differ: compare the contents
+        return f.metadata(), {k: f.get_tensor(k) for k in f.keys()}
 
 
 def test_train_reader_weights_do_not_depend_on_the_executor(tmp_path):
-    one = _train(tmp_path / "one.safetensors")
-    assert _train(tmp_path / "two.safetensors", "--executor", "local", "--workers", "2") == one
+    meta, one = _train(tmp_path / "one.safetensors")
+    meta2, two = _train(tmp_path / "two.safetensors", "--executor", "local", "--workers", "2")
+    assert meta2 == meta and sorted(two) == sorted(one) and len(one) > 10
+    assert all(torch.equal(one[k], two[k]) for k in one)  # bit for bit
     bad = subprocess.run([sys.executable, "-m", "reader.cli", "train-reader", "--out", str(tmp_path / "x"),
                           "--executor", "dask"], capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and "--executor" in bad.stderr and not (tmp_path / "x").exists()
