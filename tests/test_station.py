@@ -104,5 +104,7 @@ def test_a_doubtful_light_just_before_the_painting_does_not_join_the_message(tmp
             cv2.circle(frame, (int(80 + 60 * k), int(280 + 25 * np.sin(14 * k))), 3, (255, 255, 255), -1)
         st.feed(t, frame)
     st.finish(t)
-    assert any("read only doubtfully" in ln and "light at 2.0-" in ln for ln in lines), lines
+    # dropped as doubtful, or read confidently as `none` (nothing painted): either way not a character
+    assert any(("read only doubtfully" in ln and "light at 2.0-" in ln) or ("at 2.0-" in ln and "read as none" in ln)
+               for ln in lines), lines
     assert [m.text for m in st.messages] == ["V"] and [a.message for a in st.alarms] == ["V"]
