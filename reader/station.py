@@ -312,12 +312,11 @@ class Station:
     def _close_char(self) -> None:
         r, img, box = self._read_current()
         ch = Character(self.char_t0, self.last_lit, img, r)
-        if r.confidence < self.min_confidence and not any(c.reading.confidence >= self.min_confidence
-                                                          for c in self.message.chars):
-            # light read only doubtfully before anything was read well: a passing light taken for the
+        if (r.symbol == NONE or r.confidence < self.min_confidence) and not self.message.symbols:
+            # light read as nothing, or only doubtfully, before any symbol: a passing light taken for the
             # painting before it gave itself away (headlights, a beacon), not the start of a message
-            self.log(f"light at {ch.t0:.1f}-{ch.t1:.1f}s read only doubtfully as {r.symbol} ({r.confidence:.2f}); "
-                     "not taken as a character")
+            how = "as nothing painted" if r.symbol == NONE else "only doubtfully as " + r.symbol
+            self.log(f"light at {ch.t0:.1f}-{ch.t1:.1f}s read {how} ({r.confidence:.2f}); not taken as a character")
             self._drop_char_tracks()
             if not self.message.chars:
                 self.message = None

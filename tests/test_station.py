@@ -88,7 +88,7 @@ def test_sign_alarms_at_once_its_digits_follow_as_an_update_and_bad_frames_are_s
 
 def test_a_doubtful_light_just_before_the_painting_does_not_join_the_message(tmp_path):
     """A light wiggling for 0.7 s (a lamp on a moving car) 3 s before V is painted: it is followed like
-    any light, read only doubtfully, and dropped, so the message is V and V alarms (not 'IV', no rule)."""
+    any light, read as nothing or only doubtfully, and dropped: the message is V and V alarms (not "IV")."""
     import cv2
     import numpy as np
 
@@ -104,7 +104,6 @@ def test_a_doubtful_light_just_before_the_painting_does_not_join_the_message(tmp
             cv2.circle(frame, (int(80 + 60 * k), int(280 + 25 * np.sin(14 * k))), 3, (255, 255, 255), -1)
         st.feed(t, frame)
     st.finish(t)
-    # dropped as doubtful, or read confidently as `none` (nothing painted): either way not a character
-    assert any(("read only doubtfully" in ln and "light at 2.0-" in ln) or ("at 2.0-" in ln and "read as none" in ln)
-               for ln in lines), lines
+    # read only doubtfully, or confidently as nothing painted: either way dropped, not a character
+    assert any("light at 2.0-" in ln and "not taken as a character" in ln for ln in lines), lines
     assert [m.text for m in st.messages] == ["V"] and [a.message for a in st.alarms] == ["V"]
