@@ -66,13 +66,23 @@ def test_paint_bad_sources_are_one_line_errors(session, tmp_path, capsys):
     assert rc == 2
 
 
+def _paint_on(vehicle, session, udp_port, capsys):
+    """`dronelight paint` of the replay folder on a started loopback Crazyflie (stopped after); (rc, output)."""
+    model_path, glove = session
+    try:
+        rc = main(["paint", "--glove", f"replay:{glove}", "--backend", "crazyflie", "--uri",
+                   f"udp://127.0.0.1:{udp_port}", "--model", str(model_path), "--json"])
+        return rc, capsys.readouterr()
+    finally:
+        vehicle.stop()
+
+
 def test_ctrl_c_during_a_live_flight_lands_and_closes(session, udp_port, capsys):
     import _thread
     import threading
 
     from painter.drones.loopback_crazyflie import LoopbackCrazyflie
 
-    model_path, glove = session
     vehicle = LoopbackCrazyflie(port=udp_port).start()
 
     def interrupt_when_painting():
@@ -85,12 +95,7 @@ def test_ctrl_c_during_a_live_flight_lands_and_closes(session, udp_port, capsys)
             wait.wait(0.02)
 
     threading.Thread(target=interrupt_when_painting, daemon=True).start()
-    try:
-        rc = main(["paint", "--glove", f"replay:{glove}", "--backend", "crazyflie", "--uri",
-                   f"udp://127.0.0.1:{udp_port}", "--model", str(model_path), "--json"])
-        captured = capsys.readouterr()
-    finally:
-        vehicle.stop()
+    rc, captured = _paint_on(vehicle, session, udp_port, capsys)
     assert rc == 130 and "interrupted" in captured.err
     summary = json.loads(captured.out.strip().splitlines()[-1])
     assert summary["flights"] == 0 and summary["gestures"] >= 1  # the interrupted flight is not counted
@@ -103,14 +108,8 @@ def test_a_low_battery_landing_ends_the_session_and_says_why(session, udp_port, 
     """The battery sags during the first letter: that flight lands, no later gesture is flown, exit 1."""
     from painter.drones.loopback_crazyflie import LoopbackCrazyflie
 
-    model_path, glove = session
     vehicle = LoopbackCrazyflie(port=udp_port, drain_v_per_s=0.25).start()
-    try:
-        rc = main(["paint", "--glove", f"replay:{glove}", "--backend", "crazyflie", "--uri",
-                   f"udp://127.0.0.1:{udp_port}", "--model", str(model_path), "--json"])
-        captured = capsys.readouterr()
-    finally:
-        vehicle.stop()
+    rc, captured = _paint_on(vehicle, session, udp_port, capsys)
     summary = json.loads(captured.out.strip().splitlines()[-1])
     assert rc == 1, captured.err
     assert "battery" in summary["aborted"] and summary["flights"] == 1
