@@ -1,7 +1,7 @@
 """Take the README's screenshot of the rescue desk: a private broker, a desk, three stations, a few alarms.
 
 Evidence images come from the reader's fast trail renderer (long exposures of painted symbols);
-two stations beat, one stops beating and turns silent; one alarm is acknowledged.
+two stations beat, one stops beating and turns silent; one alarm is acknowledged, one is updated.
 
     .venv/bin/python tools/desk_screenshot.py --out docs/desk.png
 """
@@ -57,18 +57,20 @@ def main() -> int:
     alarms = [
         dict(station="lakeside", message="V", rule="V", confidence=0.81, time=95.2),
         dict(station="ridge-north", message="SOS", rule="SOS", confidence=0.97, time=41.7),
-        dict(station="valley-hut", message="X 3", rule="X", confidence=0.88, time=12.4),
+        dict(station="valley-hut", message="X", rule="X", confidence=0.88, time=12.4),
+        # the digits that followed the sign: an update of the X alarm
+        dict(station="valley-hut", message="X 3", rule="X", confidence=0.88, time=16.9, updates="shot2"),
         dict(station="ridge-north", message="HELP", rule="HELP", confidence=0.74, time=203.0),
     ]
     sent = []
     for i, a in enumerate(alarms):
         colour = COLOURS[a["rule"]]
-        ev = evidence(a["message"].replace(" ", ""), colour, work, seed=i) if a["rule"] != "HELP" else None
+        ev = evidence(a["message"].replace(" ", ""), colour, work, seed=20 + i) if a["rule"] != "HELP" else None
         sent.append(pub.alarm(id=f"shot{i}", evidence=ev, **a))
         time.sleep(0.3)
     wait_for(lambda: desk.store.count() == len(alarms), 5)
     desk.store.acknowledge("shot0", "Anna (mountain rescue)")
-    browser = chromium(1280, 1000)
+    browser = chromium(1280, 1240)
     try:
         browser.get(desk.url)
         wait_for(lambda: browser.execute_script("return document.body.dataset.loaded === 'yes'"), 10)
