@@ -177,6 +177,33 @@ def test_sitl_served_vehicle_lands_on_ctrl_c_mid_flight(udp_port, plan_s, tmp_pa
     assert not log_path.exists()  # no partial output
 
 
+def test_sitl_battery_drain_makes_fly_land_and_exit_1(udp_port, plan_s, tmp_path):
+    """`dronelight sitl crazyflie --battery-drain` sags under load; `dronelight fly` lands it and says why."""
+    import subprocess
+    import sys
+    import time
+
+    plan_path, log_path = tmp_path / "s.json", tmp_path / "flight.json"
+    plan_s.save(plan_path)
+    x, y, _ = plan_s.xyz[0]
+    sitl = subprocess.Popen([sys.executable, "-m", "reader.cli", "sitl", "crazyflie", "--port", str(udp_port),
+                             "--start", f"{x},{y},0", "--battery-drain", "0.3", "--duration", "40"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 20
+        while "udp://" not in (sitl.stderr.readline() or ""):
+            assert time.monotonic() < deadline and sitl.poll() is None, "sitl did not start"
+        fly = subprocess.run([sys.executable, "-m", "reader.cli", "fly", "--plan", str(plan_path), "--backend",
+                              "crazyflie", "--uri", f"udp://127.0.0.1:{udp_port}", "--log", str(log_path), "--json"],
+                             capture_output=True, text=True, timeout=60)
+    finally:
+        sitl.kill()
+    assert fly.returncode == 1, fly.stderr
+    assert "low battery" in fly.stderr and "landed" in fly.stderr
+    assert "battery" in json.loads(fly.stdout.strip().splitlines()[-1])["aborted"]
+    assert "battery" in FlightLog.load(log_path).aborted  # the log keeps what was flown, and why it stopped
+
+
 def test_low_battery_fails_preflight_and_emergency_stop_locks(udp_port, tmp_path):
     vehicle = LoopbackCrazyflie(port=udp_port, battery_v=3.3).start()
     try:

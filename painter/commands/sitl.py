@@ -21,6 +21,9 @@ def register(sub) -> None:
     p.add_argument("--autopilot", choices=["ardupilot", "px4"], default="ardupilot", help="mavlink flavour")
     p.add_argument("--start", default="0,0,0", help="where it stands, world x,y,z in metres")
     p.add_argument("--wind", type=float, default=0.0, help="gust strength m/s")
+    p.add_argument("--battery-drain", type=float, default=0.0, metavar="V_PER_S",
+                   help="battery volts lost per second while the motors run (0: a battery that lasts), "
+                        "to try the low-battery landing")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--duration", type=float, default=None, help="stop after this many seconds (default: Ctrl-C)")
     p.add_argument("--json", action="store_true", help="on exit, print what the vehicle did as one JSON line")
@@ -33,20 +36,23 @@ def cmd_sitl(args) -> int:
         raise InputError(f"--port {port} is not a UDP port (1..65535; 0 picks a free one for crazyflie)")
     if args.wind < 0:
         raise InputError("--wind must be >= 0")
+    if not args.battery_drain >= 0:
+        raise InputError("--battery-drain must be >= 0 volts per second")
     if args.duration is not None and args.duration <= 0:
         raise InputError("--duration must be > 0")
     start = parse_floats(args.start, 3, "--start")
     if args.vehicle == "crazyflie":
         from ..drones.loopback_crazyflie import LoopbackCrazyflie
         try:
-            vehicle = LoopbackCrazyflie(port=port, start=start, wind_mps=args.wind, seed=args.seed)
+            vehicle = LoopbackCrazyflie(port=port, start=start, wind_mps=args.wind, seed=args.seed,
+                                        drain_v_per_s=args.battery_drain)
         except OSError as e:
             raise InputError(f"--port {port}: cannot listen on 127.0.0.1: {e.strerror or e}") from None
         where = f"cflib URI udp://127.0.0.1:{vehicle.port}"
     else:
         from ..drones.loopback_mavlink import LoopbackMavlink
         vehicle = LoopbackMavlink(port=port, autopilot=args.autopilot, start=start, wind_mps=args.wind,
-                                  seed=args.seed)
+                                  seed=args.seed, drain_v_per_s=args.battery_drain)
         where = f"{args.autopilot} vehicle sending to udp:127.0.0.1:{port}"
     vehicle.start()
     info(f"loopback {args.vehicle}: {where} (Ctrl-C stops)")
