@@ -134,7 +134,7 @@ def cmd_paint(args) -> int:
                 log, lost = fly_with(drone, plan)
             m = flight_metrics(plan, log)
             summary["flights"] += 1
-            aborted = log.aborted or ("link lost" if lost else "")
+            aborted = log.aborted  # why the flight was cut short (link lost, low battery), or ""
             summary["flown"].append({"letter": label, "confidence": round(conf, 4), "link_lost": lost,
                                      "aborted": aborted, **m})
             if args.log_dir is not None:

@@ -100,11 +100,15 @@ class Drone(abc.ABC):
         self._low_since = None
         self.on_phase = None  # called with "pre-flight", "take-off", "painting", "landing" as the mission goes
 
-    def _watch_battery(self, volts: float) -> bool:
-        """Take one in-flight battery sample; True once it has stayed below `land_battery_v` for `low_battery_s`
-        (then `low_battery` says so). Samples on the ground or while landing do not count."""
+    def _watch_battery(self, volts: float, reported_low: str = "") -> bool:
+        """Take one in-flight battery sample; True once it has stayed below `land_battery_v` for `low_battery_s`,
+        or at once when the vehicle itself reports low power (`reported_low` says how; then `low_battery` says
+        so). Samples on the ground or while landing do not count."""
         if self.low_battery or not self.flying or self._landing:
             return bool(self.low_battery)
+        if reported_low:
+            self.low_battery = f"low battery: {reported_low} ({volts:.2f} V) in flight; plan stopped, LED off, landed"
+            return True
         now = time.monotonic()
         if not volts >= self.land_battery_v:  # NaN counts as low
             self._low_since = now if self._low_since is None else self._low_since

@@ -5,7 +5,8 @@ is flown by the onboard high-level commander (define, then start the trajectory)
 solid-colour effect is switched through its parameters at the stroke boundaries; the estimated position
 comes back through a log block, and the battery (pm.vbat, pm.state) through another: in flight, a
 voltage below the firmware's own pm.lowVoltage (3.2 V by default) for `low_battery_s`, or pm.state
-lowPower, stops the plan and lands (see `painter.drones.base`). Offline, `udp://127.0.0.1:19850` reaches `dronelight sitl crazyflie`.
+lowPower, stops the plan and lands (see `painter.drones.base`). Offline, `udp://127.0.0.1:19850` reaches
+`dronelight sitl crazyflie`.
 """
 from __future__ import annotations
 
@@ -192,12 +193,8 @@ class CrazyflieDrone(Drone):
         def on_health(ts, data, conf):
             with self._lock:
                 self._health = dict(data)
-            vbat = float(data["pm.vbat"])
-            if data.get("pm.state") == PM_LOW_POWER and self.flying and not self._landing and not self.low_battery:
-                self.low_battery = (f"low battery: the firmware reports lowPower ({vbat:.2f} V) in flight; "
-                                    "plan stopped, LED off, landed")
-            else:
-                self._watch_battery(vbat)
+            low_power = data.get("pm.state") == PM_LOW_POWER
+            self._watch_battery(float(data["pm.vbat"]), "the firmware reports lowPower" if low_power else "")
 
         for conf, cb in ((pose, on_pose), (health, on_health)):
             try:
