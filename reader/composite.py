@@ -195,10 +195,15 @@ RECONNECT_S = 300.0  # how long a dropped live source is retried before the stat
 BACKOFF_S = (0.5, 8.0)  # first and longest wait between reconnection attempts (doubling)
 
 
+def _is_device(source) -> bool:
+    """A camera device index: an int, or a string of digits."""
+    return isinstance(source, int) or (isinstance(source, str) and source.isdigit())
+
+
 def _capture(source) -> cv2.VideoCapture:
     """A `cv2.VideoCapture` on a device index, URL or file; a URL gets short FFmpeg timeouts, so a stalled
     stream is noticed in seconds."""
-    if isinstance(source, int) or (isinstance(source, str) and source.isdigit()):
+    if _is_device(source):
         return cv2.VideoCapture(int(source))
     if "://" in str(source):
         cap = cv2.VideoCapture(str(source), cv2.CAP_FFMPEG, [cv2.CAP_PROP_OPEN_TIMEOUT_MSEC, URL_TIMEOUT_MS,
@@ -212,10 +217,8 @@ def open_video(source) -> cv2.VideoCapture:
     """Open a video file, a device index (int or digit string) or a URL, or raise `InputError`."""
     if isinstance(source, cv2.VideoCapture):
         cap = source
-    elif isinstance(source, int) or (isinstance(source, str) and source.isdigit()):
-        cap = _capture(source)
     else:
-        if "://" not in str(source):
+        if not _is_device(source) and "://" not in str(source):
             p = Path(source)
             if not p.is_file():
                 raise InputError(f"{source}: no such video file")
@@ -233,7 +236,7 @@ def _is_frame_source(source) -> bool:
 
 def reopenable(source) -> bool:
     """A camera device or a URL: a source that can drop and come back (a file that ends has ended)."""
-    if isinstance(source, int) or (isinstance(source, str) and source.isdigit()):
+    if _is_device(source):
         return True
     return isinstance(source, str) and "://" in source and not source.lower().startswith("file://")
 
@@ -350,7 +353,7 @@ def video_frames(source, start_s: float = 0.0, end_s: float | None = None, *, fp
 
 def _is_live(source) -> bool:
     """A camera device or a network stream: frames come at their own pace."""
-    if isinstance(source, int) or (isinstance(source, str) and source.isdigit()):
+    if _is_device(source):
         return True
     return isinstance(source, str) and source.split("://")[0].lower() in ("rtsp", "rtp", "udp", "tcp", "srt")
 

@@ -15,10 +15,10 @@ Timing: a character ends after `char_gap_s` of darkness (the planner keeps the L
 between characters, and shorter inside one). To alarm quickly, after `peek_s` of darkness the station
 reads the character so far, and if the message with it matches a rule (SOS, HELP, or a lone ICAO sign)
 with at least `peek_confidence` it raises the alarm at once instead of waiting for the gap (the darkness
-may still be a pen-up inside the character: half a K once read as Y at 0.58). The message ends after `message_gap_s` of
-darkness; if it then reads as more than the alarm said (`X` became `X 3`) and still matches a rule, an
-update alarm follows (`updates` = the first alarm's id). An alarm already raised is never withdrawn:
-for a rescue team a late correction is better than a missed call.
+may still be a pen-up inside the character: half a K once read as Y at 0.58). The message ends after
+`message_gap_s` of darkness; if it then reads as more than the alarm said (`X` became `X 3`) and still
+matches a rule, an update alarm follows (`updates` = the first alarm's id). An alarm already raised is
+never withdrawn: for a rescue team a late correction is better than a missed call.
 """
 from __future__ import annotations
 
@@ -125,8 +125,8 @@ class Station:
 
     def __init__(self, reader: Reader, *, station: str = "station-1", source: str = "", sinks=(),
                  evidence_dir=None, char_gap_s: float = 1.6, message_gap_s: float = 4.0, peek_s: float = 0.5,
-                 min_confidence: float = 0.5, peek_confidence: float = 0.8, threshold: int = 50, min_on_s: float = 0.2, mover_s: float = 2.5,
-                 fixed_s: float = 0.6, log=None):
+                 min_confidence: float = 0.5, peek_confidence: float = 0.8, threshold: int = 50,
+                 min_on_s: float = 0.2, mover_s: float = 2.5, fixed_s: float = 0.6, log=None):
         self.reader, self.station, self.source = reader, station, source
         self.sinks = list(sinks)
         self.evidence_dir = Path(evidence_dir) if evidence_dir else None
