@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 from scipy.signal import butter, filtfilt
+from scipy.spatial.distance import cdist
 
 from .errors import InputError
 from .fileio import atomic_write_bytes, atomic_write_text, read_json
@@ -166,7 +167,7 @@ class GestureModel:
             return k
         feats, labels, scale = self.exemplars
         X = feature_matrix(recs)
-        d = np.sqrt(np.maximum((X**2).sum(1)[:, None] + (feats**2).sum(1)[None, :] - 2 * X @ feats.T, 0))
+        d = cdist(X, feats)
         for j, c in enumerate(self.classes):
             mask = labels == c
             if mask.any():
@@ -359,7 +360,7 @@ def _exemplars(recs):
         return None
     feats = feature_matrix(recs)
     labels = np.array([r.label for r in recs])
-    d = np.linalg.norm(feats[:, None] - feats[None], axis=2)
+    d = cdist(feats, feats)
     other = np.where(labels[:, None] != labels[None, :], d, np.inf).min(axis=1)
     return feats, labels, float(0.5 * np.median(other))
 
