@@ -13,6 +13,10 @@ import numpy as np
 INPUT_SIZE = 64
 MARGIN = 0.12
 ASPECT_STRETCH_MAX = 3.0  # the most a crop widens the narrow side of a box
+SMOOTH_SIGMA = 1.5  # px, the blur before thresholding
+NOISE_K = 6.0  # the threshold is at least this many noise spreads above the median
+STREAK_MIN_FRAC = 0.5  # a straight line this long (of the frame's side) that reaches an edge is a passing light
+PEAK_FRACTION = 0.25  # ... and this fraction of the brightest light (a trail's faint parts are kept)
 
 
 def foreground(img: np.ndarray) -> np.ndarray:
@@ -38,16 +42,39 @@ def _straightness(comp_mask: np.ndarray) -> tuple[bool, float]:
     return bool(length >= 4.5 * width), float(length)
 
 
+def _erase_streaks(mask: np.ndarray) -> None:
+    """Black out, in place, long straight lines that reach the frame's edge: a light that crossed the frame
+    (beacon, headlights), also where it crosses the painted trail and would join it."""
+    H, W = mask.shape
+    min_len = STREAK_MIN_FRAC * max(H, W)
+    lines = cv2.HoughLinesP(mask, 1, np.pi / 360, int(0.5 * min_len), minLineLength=min_len, maxLineGap=3)
+    if lines is None:
+        return
+    dist = cv2.distanceTransform(mask, cv2.DIST_L2, 3)
+    for x1, y1, x2, y2 in lines.reshape(-1, 4):
+        if not any(x <= 2 or x >= W - 3 for x in (x1, x2)) and not any(y <= 2 or y >= H - 3 for y in (y1, y2)):
+            continue
+        n = int(max(abs(x2 - x1), abs(y2 - y1))) + 1
+        xs, ys = np.linspace(x1, x2, n).round().astype(int), np.linspace(y1, y2, n).round().astype(int)
+        half = float(np.median(dist[ys, xs]))  # the line's half width
+        cv2.line(mask, (int(x1), int(y1)), (int(x2), int(y2)), 0, thickness=int(2 * half + 3))
+
+
 def locate(img: np.ndarray, threshold: float | None = None, fg: np.ndarray | None = None
            ) -> tuple[int, int, int, int] | None:
     """Bounding box [x, y, w, h] of the painted trail, or None when nothing is painted."""
     fg = foreground(img) if fg is None else fg
+    # thresholded after a light blur: a thin faint trail survives it, the noise haze averages out
+    sm = cv2.GaussianBlur(fg, (0, 0), SMOOTH_SIGMA)
     if threshold is None:
-        sub = fg[::2, ::2]
-        floor = max(0.08, 6 * float(np.median(sub)))  # well above the noise haze
-        threshold = float(np.clip(0.5 * np.percentile(sub, 99.9), min(floor, 0.25), 0.25))
-    mask = (fg > threshold).astype(np.uint8)
+        sub = sm[::2, ::2]
+        med = float(np.median(sub))
+        sigma = 1.4826 * float(np.median(np.abs(sub - med)))  # the haze's spread, robust to the trail
+        floor = max(0.03, med + NOISE_K * sigma)
+        threshold = float(np.clip(PEAK_FRACTION * np.percentile(sub, 99.9), min(floor, 0.25), 0.25))
+    mask = (sm > threshold).astype(np.uint8)
     mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, np.ones((2, 2), np.uint8))
+    _erase_streaks(mask)
     joined = cv2.dilate(mask, np.ones((5, 5), np.uint8))  # a dashed or broken trail is one piece
     n, labels, stats, _ = cv2.connectedComponentsWithStats(joined, connectivity=8)
     H, W = fg.shape
@@ -58,7 +85,7 @@ def locate(img: np.ndarray, threshold: float | None = None, fg: np.ndarray | Non
         if lit < 20 or max(w, h) < 14:  # stars, hot pixels, specks
             continue
         border = x <= 1 or y <= 1 or x + w >= W - 1 or y + h >= H - 1
-        straight, length = _straightness(labels[y:y + h, x:x + w] == k)
+        straight, length = _straightness(mask[y:y + h, x:x + w] & (labels[y:y + h, x:x + w] == k))
         if straight and (border or length > 0.7 * max(H, W)):  # a light that crossed the frame
             continue
         keep.append((x, y, w, h, lit, straight))
@@ -77,6 +104,8 @@ def locate(img: np.ndarray, threshold: float | None = None, fg: np.ndarray | Non
             inside = a >= box[0] and b >= box[1] and a + c <= box[2] and b + d <= box[3]
             if inside:
                 continue
+            # a piece whose middle is inside the box (a piece of a passing light only touches it: taking
+            # every touching piece in would walk the box along a beacon's dashes)
             overlap = a < box[2] and a + c > box[0] and b < box[3] and b + d > box[1]
             near = (a < box[2] + 0.5 * size and a + c > box[0] - 0.5 * size
                     and b < box[3] + 0.5 * size and b + d > box[1] - 0.5 * size)

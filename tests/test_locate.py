@@ -52,7 +52,7 @@ def test_crop_is_the_normalised_cnn_input():
     c = L.crop(img, L.locate(img))
     assert c.shape == (L.INPUT_SIZE, L.INPUT_SIZE) and c.dtype == np.float32
     assert c.max() == 1.0 and c.min() >= 0.0
-    assert c[:4].max() < 0.2 and c[-4:].max() < 0.2  # the margin is dark
+    assert (c[:4] > 0.2).mean() < 0.02 and (c[-4:] > 0.2).mean() < 0.02  # the margin is dark (a star at most)
 
 
 def test_trail_renderer_is_reproducible_and_draws_the_symbol():
@@ -79,3 +79,27 @@ def test_aspect_normalised_crop_widens_narrow_boxes_but_keeps_their_order():
     assert normed[0] < normed[1] < 0.9 * L.INPUT_SIZE  # ... but a thinner letter stays thinner
     tall = _lit_extent(L.crop(img, wide, aspect_gamma=0.5), 1)
     assert normed[1] < tall  # and narrower than it is tall
+
+
+def test_a_streak_crossing_the_trail_is_not_taken_in():
+    img = _sky()
+    pts = _paint_s(img)
+    cv2.line(img, (0, 200), (639, 120), (220, 220, 220), 4, cv2.LINE_AA)  # headlights right across the S
+    x, y, w, h = L.locate(img)
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    assert x <= lo[0] + 3 and x + w >= hi[0] - 3 and y <= lo[1] + 3 and y + h >= hi[1] - 3
+    assert x >= lo[0] - 12 and x + w <= hi[0] + 12  # the streak's ends, far left and right, are left out
+
+
+def test_a_faint_thin_trail_in_haze_is_found():
+    rng = np.random.default_rng(3)
+    img = np.clip(12 + np.abs(rng.normal(0, 9, (360, 640, 3))), 0, 255).astype(np.uint8)  # sensor haze
+    t = np.linspace(0, 2 * np.pi, 80)
+    pts = np.column_stack([320 + 40 * np.sin(t), 100 + 120 * t / (2 * np.pi)]).astype(np.int32)
+    cv2.polylines(img, [pts.reshape(-1, 1, 2)], False, (75, 75, 75), 1, cv2.LINE_AA)  # 1 px, faint
+    img[20, 600] = img[300, 40] = 255  # and the brightest things are two hot pixels
+    box = L.locate(img)
+    assert box is not None
+    x, y, w, h = box
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    assert x <= lo[0] + 4 and x + w >= hi[0] - 4 and y <= lo[1] + 6 and y + h >= hi[1] - 6
