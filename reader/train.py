@@ -1,6 +1,7 @@
 """Train the reader CNN on the fast trail renderer; write safetensors weights and a JSON card."""
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Iterable
 
@@ -67,12 +68,13 @@ def _step(net, opt, sched, loss_fn, xb, yb, g) -> float:
 
 
 def fit(parts: Iterable[dict], total: int, epochs: int, seed: int = 0, progress: bool = True,
-        batch: int = 128) -> tuple[ReaderNet, list[float]]:
+        batch: int = 128, threads_after: int | None = None) -> tuple[ReaderNet, list[float]]:
     """Train a `ReaderNet` on `total` samples that arrive as rendered chunks (`trainset.render_chunk`
     results, in task order, e.g. an executor's stream): the first epoch trains on each chunk as it comes,
     from a small shuffle pool, while later chunks are still being rendered; later epochs reshuffle all.
 
-    Returns the net and the mean loss of every epoch."""
+    Once every chunk has arrived, training goes on with `threads_after` torch threads (if given): the
+    renderers no longer need the cores. Returns the net and the mean loss of every epoch."""
     from tqdm import tqdm
 
     torch.manual_seed(seed)
@@ -104,6 +106,8 @@ def fit(parts: Iterable[dict], total: int, epochs: int, seed: int = 0, progress:
     if filled != total:
         raise RuntimeError(f"expected {total} training samples, got {filled}")
     losses.append(float(np.mean(run)))
+    if threads_after:
+        torch.set_num_threads(threads_after)
     for _ in range(epochs - 1):
         run = []
         perm = torch.randperm(total, generator=g)
@@ -129,7 +133,7 @@ def train_reader(out, samples_per_class: int = 1000, epochs: int = 10, seed: int
         specs = TS.chunk_specs(samples_per_class, seed=seed, true_box=True)
         total = samples_per_class * len(CLASSES)
         net, losses = fit(ex.imap(TS.render_chunk, specs, desc="render trails", failures="raise"), total, epochs,
-                          seed, progress)
+                          seed, progress, threads_after=max(threads, os.cpu_count() or 1))
         t_train = time.time() - t_start
         n_val = max(2, samples_per_class // 25)
         Xv, yv = TS.make_dataset(n_val, seed=seed + 10_000, executor=ex)

@@ -42,7 +42,9 @@ def register(sub) -> None:
     p.add_argument("--samples", type=int, default=1000, help="training samples per class")
     p.add_argument("--epochs", type=int, default=10)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--threads", type=int, default=2, help="torch threads (1 is faster on a busy machine)")
+    p.add_argument("--threads", type=int, default=2,
+                   help="torch threads while the trails are rendered beside training (1 is faster then); "
+                        "once rendering is done, training uses every core")
     executor.add_arguments(p)  # where the training composites are rendered; training consumes their stream
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_train_reader)
