@@ -126,7 +126,7 @@ class Station:
     def __init__(self, reader: Reader, *, station: str = "station-1", source: str = "", sinks=(),
                  evidence_dir=None, char_gap_s: float = 1.6, message_gap_s: float = 4.0, peek_s: float = 0.5,
                  min_confidence: float = 0.5, peek_confidence: float = 0.8, threshold: int = 50,
-                 min_on_s: float = 0.2, mover_s: float = 2.5, fixed_s: float = 0.6, log=None):
+                 min_on_s: float = 0.2, mover_s: float = 2.5, fixed_s: float = 1.5, log=None):
         self.reader, self.station, self.source = reader, station, source
         self.sinks = list(sinks)
         self.evidence_dir = Path(evidence_dir) if evidence_dir else None
@@ -218,6 +218,8 @@ class Station:
             x0, y0, x1, y1 = box
             best.patches.append((x0, y0, cv2.subtract(frame[y0:y1, x0:x1], cv2.convertScaleAbs(self.bg3[y0:y1, x0:x1]))))
         for tr in self.tracks:
+            # a lamp is judged after `fixed_s` on the spot: the LED starts each stroke from rest and, far
+            # away, may cross only a few pixels in its first half second
             if not tr.mover and tr.on_s >= self.fixed_s and tr.fixed():
                 tr.mover, tr.patches = True, []
                 x, y = (int(v) for v in tr.xy[0])

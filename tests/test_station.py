@@ -107,3 +107,25 @@ def test_a_doubtful_light_just_before_the_painting_does_not_join_the_message(tmp
     # read only doubtfully, or confidently as nothing painted: either way dropped, not a character
     assert any("light at 2.0-" in ln and "not taken as a character" in ln for ln in lines), lines
     assert [m.text for m in st.messages] == ["V"] and [a.message for a in st.alarms] == ["V"]
+
+
+def test_a_far_painting_light_that_starts_slowly_is_not_taken_for_a_fixed_lamp():
+    """11 m away the LED crosses only a few pixels in a stroke's first half second (it starts from rest):
+    it must not be dismissed as a fixed lamp, which would black out its spot and lose the character."""
+    from painter.drones.sim import SimDrone
+    from painter.plan import plan_text
+    from reader.camera import Camera
+    from reader.render import render_frames
+
+    # a round trip of the hard conditions (evaluate --seed 0, trial 146) that the station once missed
+    log = SimDrone(wind_mps=0.41, seed=108886106).fly(plan_text("6", height=0.89))
+    cam = Camera(width=960, height=540, hfov_deg=76.6, position=(0.91, -10.57, 1.47), fps=27.9, shutter_s=0.036)
+    lines = []
+    st = Station(default_reader(), station="s", source="far", log=lines.append)
+    t = 0.0
+    for i, frame in enumerate(render_frames(log, cam, scene="night", distractors=1, seed=1178060164, noise=4.66)):
+        t = i / cam.fps
+        st.feed(t, frame)
+    st.finish(t)
+    assert not any("fixed light" in ln for ln in lines), lines
+    assert len(st.messages) == 1 and len(st.messages[0].chars) == 1
