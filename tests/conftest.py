@@ -1,4 +1,5 @@
-"""Shared fixtures: where the paper's real recordings are, free loopback ports, the MQTT broker address."""
+"""Shared fixtures: where the paper's real recordings are, free loopback ports, the MQTT broker address and a
+private broker per test module."""
 from __future__ import annotations
 
 import os
@@ -56,3 +57,13 @@ def mqtt_broker() -> tuple[str, int]:
             pytest.fail(f"no MQTT broker at {addr}; .ci/run should have started mosquitto")
         pytest.skip(f"no MQTT broker at {addr} (start mosquitto, or run .ci/run)")
     return host, int(port)
+
+
+@pytest.fixture(scope="module")
+def broker(tmp_path_factory):
+    """A private mosquitto on 127.0.0.1 for one test module (`station_support.Broker`)."""
+    from station_support import Broker
+
+    b = Broker(tmp_path_factory.mktemp("mosquitto"))
+    yield b
+    b.stop()

@@ -13,7 +13,7 @@ import cv2
 import numpy as np
 import pytest
 
-from desk_support import Broker, Publisher, chromium, have_browser, quit_chromium, wait_for
+from desk_support import Publisher, chromium, have_browser, quit_chromium, wait_for
 from reader.desk import Desk
 from reader.heartbeat import heartbeat_topic
 
@@ -21,13 +21,6 @@ from reader.heartbeat import heartbeat_topic
 pytestmark = pytest.mark.skipif(not have_browser() and not os.environ.get("CI"),
                                 reason="needs selenium, chromium and chromium-driver (.ci/run installs them)")
 TOKEN = "desk-token-42"
-
-
-@pytest.fixture(scope="module")
-def broker(tmp_path_factory):
-    b = Broker(tmp_path_factory.mktemp("mosquitto"))
-    yield b
-    b.stop()
 
 
 @pytest.fixture(scope="module")

@@ -14,18 +14,11 @@ import cv2
 import numpy as np
 import pytest
 
-from desk_support import Broker, EventStream, Publisher, wait_for
+from desk_support import EventStream, Publisher, wait_for
 from reader.desk import Desk
 from reader.heartbeat import Heartbeat, heartbeat_topic
 
 TOKEN = "s3cret-token"
-
-
-@pytest.fixture(scope="module")
-def broker(tmp_path_factory):
-    b = Broker(tmp_path_factory.mktemp("mosquitto"))
-    yield b
-    b.stop()
 
 
 @pytest.fixture
