@@ -359,6 +359,11 @@ class CrazyflieDrone(Drone):
     def close(self) -> None:
         if self.cf is not None:
             try:
+                # end cflib's latency pings first: one sent after close_link shut the socket fails, and its
+                # error callback then tries to join the ping thread from that very thread
+                stats = getattr(self.cf, "link_statistics", None)
+                if stats is not None:
+                    stats.stop()
                 self.cf.close_link()
             finally:
                 self.cf = None
