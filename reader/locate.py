@@ -104,8 +104,6 @@ def locate(img: np.ndarray, threshold: float | None = None, fg: np.ndarray | Non
             inside = a >= box[0] and b >= box[1] and a + c <= box[2] and b + d <= box[3]
             if inside:
                 continue
-            # a piece whose middle is inside the box (a piece of a passing light only touches it: taking
-            # every touching piece in would walk the box along a beacon's dashes)
             overlap = a < box[2] and a + c > box[0] and b < box[3] and b + d > box[1]
             near = (a < box[2] + 0.5 * size and a + c > box[0] - 0.5 * size
                     and b < box[3] + 0.5 * size and b + d > box[1] - 0.5 * size)

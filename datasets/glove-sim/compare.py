@@ -64,13 +64,13 @@ def summary(recs):
     lens = np.array([len(r) for r in recs])
     means = np.array([r.accel.mean(axis=0) for r in recs])
     spreads = np.array([r.accel.std(axis=0) for r in recs])
+    normal, vib = plane_and_vibration(recs)
     return {"n": len(recs), "length_mean": float(lens.mean()), "length_std": float(lens.std()),
             "length_p5_p95": [float(x) for x in np.percentile(lens, [5, 95])],
             "axis_mean": means.mean(axis=0).round(3).tolist(), "axis_mean_spread": means.std(axis=0).round(3).tolist(),
             "axis_std": spreads.mean(axis=0).round(3).tolist(),
             "clipped_fraction": float(np.mean([np.mean(np.abs(r.accel) >= 1.9999) for r in recs])),
-            "plane_normal_axis_abs": plane_and_vibration(recs)[0].round(3).tolist(),
-            "vibration_sd": plane_and_vibration(recs)[1].round(3).tolist(),
+            "plane_normal_axis_abs": normal.round(3).tolist(), "vibration_sd": vib.round(3).tolist(),
             "duration_s_mean": float(np.mean([len(r) / r.rate_hz for r in recs]))}
 
 
