@@ -2,8 +2,8 @@
 LED-off gaps, composite and read each character, assemble the message and raise one alarm per message.
 
 Which light is the LED: every light above the background is tracked from frame to frame (nearest blob
-within a gate). A track becomes part of the painting once it has shone for `min_on_s` (a blinking
-beacon flashes shorter); lights that stay put (a street light, flickering or not) are learnt into a
+within a gate). A track becomes part of the painting once it has shone for `lone_on_s`, or `min_on_s` beside
+the character being painted (a blinking beacon flashes shorter); lights that stay put (a street light, flickering or not) are learnt into a
 static-light map and ignored; a light that comes in over the frame's edge must first prove it is
 not a passer-by; a light that keeps moving steadily along a straight line for
 `mover_s` (headlights, a passing aircraft) is dropped with everything it drew, since a painted stroke
@@ -126,13 +126,14 @@ class Station:
     def __init__(self, reader: Reader, *, station: str = "station-1", source: str = "", sinks=(),
                  evidence_dir=None, char_gap_s: float = 1.6, message_gap_s: float = 4.0, peek_s: float = 0.5,
                  min_confidence: float = 0.5, peek_confidence: float = 0.8, threshold: int = 50,
-                 min_on_s: float = 0.2, mover_s: float = 2.5, fixed_s: float = 1.5, log=None):
+                 min_on_s: float = 0.2, lone_on_s: float = 0.5, mover_s: float = 2.5, fixed_s: float = 1.5,
+                 log=None):
         self.reader, self.station, self.source = reader, station, source
         self.sinks = list(sinks)
         self.evidence_dir = Path(evidence_dir) if evidence_dir else None
         self.char_gap_s, self.message_gap_s, self.peek_s = char_gap_s, message_gap_s, peek_s
         self.min_confidence, self.peek_confidence, self.threshold = min_confidence, peek_confidence, threshold
-        self.min_on_s, self.mover_s, self.fixed_s = min_on_s, mover_s, fixed_s
+        self.min_on_s, self.lone_on_s, self.mover_s, self.fixed_s = min_on_s, lone_on_s, mover_s, fixed_s
         self.log = log or (lambda msg: None)
         self.shape = None
         self.bg = self.bg3 = self.static = None
@@ -230,8 +231,8 @@ class Station:
                 if tr.steady_mover(self.mover_s):
                     tr.mover, tr.patches = True, []
                     self.log(f"light moving steadily since {tr.t0:.1f}s ignored (not the painting light)")
-            if tr.on_s >= (self.mover_s if tr.from_edge else self.min_on_s) and not tr.mover \
-                    and tr not in self.char_tracks and self._in_region(tr):
+            if tr.on_s >= self._on_s_needed(tr) and not tr.mover and tr not in self.char_tracks \
+                    and self._in_region(tr):
                 self.char_tracks.append(tr)
                 if self.char_t0 is None:
                     self.char_t0 = tr.t0
@@ -253,6 +254,34 @@ class Station:
             if self.message is not None and not self.message.chars:
                 self.message = None
 
+    def _on_s_needed(self, tr: Track) -> float:
+        """How long a light must shine to count as painting: `min_on_s` beside the character being painted
+        (a stroke, or a piece of one), `lone_on_s` elsewhere (a beacon's flashes come out this long when
+        its dim glow between flashes is seen too; every planned stroke is lit for over a second), and
+        `mover_s` for a light that came in over the frame's edge."""
+        if tr.from_edge:
+            return self.mover_s
+        return self.min_on_s if self._near_char(tr) else self.lone_on_s
+
+    def _near_char(self, tr: Track) -> bool:
+        """Is the light within half a character's size of the character being painted?"""
+        if not self.char_tracks:
+            return False
+        x0 = min(c.box[0] for c in self.char_tracks)
+        y0 = min(c.box[1] for c in self.char_tracks)
+        x1 = max(c.box[2] for c in self.char_tracks)
+        y1 = max(c.box[3] for c in self.char_tracks)
+        m = 0.5 * max(x1 - x0, y1 - y0)
+        cx, cy = (tr.box[0] + tr.box[2]) / 2, (tr.box[1] + tr.box[3]) / 2
+        return x0 - m <= cx <= x1 + m and y0 - m <= cy <= y1 + m
+
+    def _next_stroke_starting(self) -> bool:
+        """A light beside the character lit up before the gap would have ended it and shines still, not yet
+        long enough to count: the character's next stroke, most likely (the gap ended when it lit)."""
+        deadline = self.last_lit + self.char_gap_s
+        return any(not tr.mover and tr not in self.char_tracks and tr.t0 < deadline and tr.t1 >= self.last_t - 1e-9
+                   and self._near_char(tr) for tr in self.tracks)
+
     def _in_region(self, tr: Track) -> bool:
         if self.region is None:
             return True
@@ -266,7 +295,8 @@ class Station:
         if self.char_tracks and self.last_lit is not None:
             dark = t - self.last_lit
             if dark >= self.char_gap_s:
-                self._close_char()
+                if not self._next_stroke_starting():
+                    self._close_char()
             elif dark >= self.peek_s and not self.peeked:
                 self.peeked = True
                 self._peek(t)

@@ -129,3 +129,42 @@ def test_a_far_painting_light_that_starts_slowly_is_not_taken_for_a_fixed_lamp()
     st.finish(t)
     assert not any("fixed light" in ln for ln in lines), lines
     assert len(st.messages) == 1 and len(st.messages[0].chars) == 1
+
+
+def _beacon_scene(text: str, **station):
+    """`text` painted 6 m away, filmed at 60 fps in a city scene with an aircraft beacon crossing above the
+    letter: its dim glow between flashes makes each flash a light of about 0.3 s (the render options of
+    `tools/bench_reader.py`'s random-conditions-0, where the station once misread I N X)."""
+    from painter.drones.sim import SimDrone
+    from painter.plan import plan_text
+    from reader.camera import Camera
+    from reader.render import render_frames
+
+    log = SimDrone(wind_mps=0.25, seed=5).fly(plan_text(text))
+    cam = Camera(width=640, height=360, hfov_deg=75.26, distortion=(-0.1968, 0.0326, -0.00045, 0.00144),
+                 position=(0.985, -5.705, 1.562), look_at=(0.209, 0.0, 1.596), fps=60.0, shutter_s=0.01573)
+    st = Station(default_reader(), station="s", **station)
+    t = 0.0
+    for i, frame in enumerate(render_frames(log, cam, scene="city", distractors=1, noise=4.01, gain=1.885,
+                                            shot=0.696, hot_pixels=44.8, led=1214.8, moon=True, stars=0.57,
+                                            codec_quality=79, seed=1833516013)):
+        t = i / cam.fps
+        st.feed(t, frame)
+    st.finish(t)
+    return [(round(c.t0, 1), round(c.t1, 1), c.reading.symbol) for m in st.messages for c in m.chars], st
+
+
+def test_beacon_flashes_in_the_gap_between_characters_do_not_join_them():
+    """A flash far from the letter, in the dark between I and N, once kept the character open: I and N
+    were composited together, read as N, and the ICAO sign N ("no") alarmed on a message that was IN."""
+    chars, st = _beacon_scene("IN")
+    assert [c[2] for c in chars] == ["I", "N"], chars
+    assert chars[0][0] >= 5.4  # the character starts when the LED lights (5.5 s), not at a flash before it
+    assert not st.alarms
+
+
+def test_the_next_stroke_lit_just_before_the_gap_ends_keeps_the_character_open():
+    """X's pen-up lasts 1.45 s here; its second stroke counts only after shining 0.2 s, by when 1.6 s of
+    dark have passed: the station must see the stroke already lit and not cut the X into two strokes."""
+    chars, _ = _beacon_scene("X")
+    assert [c[2] for c in chars] == ["X"], chars
