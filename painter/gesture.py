@@ -50,6 +50,56 @@ def feature_matrix(recs) -> np.ndarray:
     return np.vstack([paper_features(r) for r in recs])
 
 
+EXEMPLAR_LEN = 32  # points a gesture is resampled to for DTW against the user's own recordings
+DTW_BAND = EXEMPLAR_LEN // 8  # Sakoe-Chiba band: two gestures' timings may differ by 1/8 of the gesture
+
+
+def exemplar_sequences(recs) -> np.ndarray:
+    """(n, EXEMPLAR_LEN, 3): each gesture low-passed as the paper does, resampled over its whole duration."""
+    out = np.empty((len(recs), EXEMPLAR_LEN, 3))
+    b, a = _BUTTER
+    for i, r in enumerate(recs):
+        accel = r.accel
+        if len(accel) < N_WINDOWS:
+            raise InputError(f"a gesture needs at least {N_WINDOWS} samples, got {len(accel)}")
+        smooth = filtfilt(b, a, accel, axis=0, padlen=min(3 * max(len(a), len(b)), len(accel) - 1))
+        pos = np.linspace(0, len(accel) - 1, EXEMPLAR_LEN)
+        out[i] = np.column_stack([np.interp(pos, np.arange(len(accel)), smooth[:, k]) for k in range(3)])
+    return out
+
+
+def dtw_distances(A: np.ndarray, B: np.ndarray, band: int = DTW_BAND) -> np.ndarray:
+    """(len(A), len(B)) dynamic-time-warping costs between sequences (n, L, 3) (Euclidean step cost, steps
+    within `band` of the diagonal), all pairs at once, row by row: with t_j = c_ij + min(D[i-1, j-1],
+    D[i-1, j]), the recurrence D[i, j] = min(t_j, c_ij + D[i, j-1]) is C_j + min over k <= j of (t_k - C_k),
+    C the running sum of row i's step costs: a cumulative minimum, no loop over j."""
+    if len(A) > 256:  # bounded memory: (2 band + 1, 256 len(B)) per step
+        return np.vstack([dtw_distances(A[k:k + 256], B, band) for k in range(0, len(A), 256)])
+    At = np.ascontiguousarray(np.asarray(A, np.float32).transpose(2, 1, 0))  # (3, L, a): one plane an axis
+    Bt = np.ascontiguousarray(np.asarray(B, np.float32).transpose(2, 1, 0))  # (3, L, b)
+    L, n = At.shape[1], len(A) * len(B)
+    prev = np.full((L + 1, n), np.inf, np.float32)  # D of the last row over j = -1 .. L-1, one column a pair
+    row = prev.copy()
+    for i in range(L):
+        lo, hi = max(0, i - band), min(L, i + band + 1)
+        c = np.zeros((hi - lo, len(A), len(B)), np.float32)
+        for k in range(3):
+            c += np.square(At[k, i][None, :, None] - Bt[k, lo:hi, None, :])
+        c = np.sqrt(c, out=c).reshape(hi - lo, n)
+        if i == 0:
+            t = np.full(c.shape, np.inf, np.float32)
+            t[0] = c[0]
+        else:
+            t = c + np.minimum(prev[lo:hi], prev[lo + 1:hi + 1])  # from (i-1, j-1) or (i-1, j)
+        C = np.cumsum(c, axis=0)
+        row[lo + 1:hi + 1] = C + np.minimum.accumulate(t - C, axis=0)
+        row[lo] = np.inf  # outside the band: unreachable (the buffer held row i-2 there)
+        if hi < L:
+            row[hi + 1] = np.inf
+        prev, row = row, prev
+    return prev[L].reshape(len(A), len(B)).astype(float)
+
+
 # ----------------------------------------------------------------------------- the paper's protocol
 
 PAPER_GRID = {"n_estimators": [50, 100, 200, 300], "max_depth": [2, 3, 4, 6]}
@@ -113,7 +163,7 @@ class GestureModel:
         self.threshold = float(threshold)
         self.card = card or {}
         self.kind = kind
-        self.exemplars = None  # strong models: (paper features, labels, distance scale) of real recordings
+        self.exemplars = None  # strong models: (sequences, labels, DTW distance scale) of the user's recordings
 
     @property
     def pipeline(self):  # the name the first version used
@@ -149,25 +199,27 @@ class GestureModel:
             proba = self._exemplar_boost(proba, kern)
         return proba, kern
 
-    #: how strongly a gesture right on one of the user's own recordings is pulled to its symbol
-    EXEMPLAR_GAIN = 100.0
+    #: how strongly a gesture right on one of the user's own recordings is pulled to its symbol: the user's
+    #: recordings outweigh the user-independent network wherever the kernel is not tiny (one-shot on the
+    #: shared recordings: 0.955 at 1000 and 10000, 0.80 at 100)
+    EXEMPLAR_GAIN = 1000.0
     #: a gesture this close (exemplar kernel) to one of the user's recordings of its symbol is never rejected
     BYPASS = 0.5
 
     def _exemplar_boost(self, proba: np.ndarray, kern: np.ndarray) -> np.ndarray:
-        """Pull each gesture toward the symbols of the user's own recordings it lies close to (paper features):
+        """Pull each gesture toward the symbols of the user's own recordings it lies close to (DTW distance):
         p_c * (1 + gain * exp(-(d_c / scale)^2)), d_c the distance to the nearest recording of symbol c."""
         out = proba * (1 + self.EXEMPLAR_GAIN * kern)
         return out / out.sum(axis=1, keepdims=True)
 
     def _exemplar_kernel(self, recs) -> np.ndarray:
-        """exp(-(d_c / scale)^2) per gesture and class: 1 on one of the user's recordings of c, 0 far away."""
+        """exp(-(d_c / scale)^2) per gesture and class: 1 on one of the user's recordings of c, 0 far away;
+        d_c the DTW distance (`dtw_distances`) to the nearest of the user's recordings of c."""
         k = np.zeros((len(recs), len(self.classes)))
         if self.exemplars is None:
             return k
-        feats, labels, scale = self.exemplars
-        X = feature_matrix(recs)
-        d = cdist(X, feats)
+        seqs, labels, scale = self.exemplars
+        d = dtw_distances(exemplar_sequences(recs), seqs)
         for j, c in enumerate(self.classes):
             mask = labels == c
             if mask.any():
@@ -201,7 +253,7 @@ class GestureModel:
             state = {k: v.contiguous() for k, v in self.estimator.state_dict().items()}
             if self.exemplars is not None:
                 import torch
-                state["exemplar_features"] = torch.from_numpy(np.ascontiguousarray(self.exemplars[0], np.float32))
+                state["exemplar_sequences"] = torch.from_numpy(np.ascontiguousarray(self.exemplars[0], np.float32))
                 card.update(exemplar_labels=[str(x) for x in self.exemplars[1]], exemplar_scale=self.exemplars[2])
             atomic_write_bytes(path, st_save(state, metadata={"card": json.dumps(card)}))
         else:
@@ -258,14 +310,15 @@ def _load_strong(path: Path) -> GestureModel:
     try:
         classes = card["classes"]
         net = gestnet.GestureNet(len(classes), int(card.get("width", 64)), bool(card.get("canonical", False)))
-        feats = state.pop("exemplar_features", None)
+        seqs = state.pop("exemplar_sequences", None)
+        state.pop("exemplar_features", None)  # paper-feature exemplars of models before 2026-12-14: not used
         net.load_state_dict(state)
     except (KeyError, RuntimeError, TypeError) as e:
         raise InputError(f"{path}: safetensors file is not a strong gesture model ({e.__class__.__name__})") from None
     net.eval()
     model = GestureModel(net, classes, card.get("threshold", 0.0), card, "strong")
-    if feats is not None and len(card.get("exemplar_labels", [])) == len(feats):
-        model.exemplars = (feats.numpy().astype(float), np.array(card["exemplar_labels"]), float(card["exemplar_scale"]))
+    if seqs is not None and len(card.get("exemplar_labels", [])) == len(seqs):
+        model.exemplars = (seqs.numpy().astype(float), np.array(card["exemplar_labels"]), float(card["exemplar_scale"]))
     return model
 
 
@@ -354,15 +407,15 @@ def train_strong(recs, seed: int = 0, negatives=(), epochs: int = 20, width: int
 
 
 def _exemplars(recs):
-    """The user's own recordings as exemplars: paper features, labels, and a distance scale (half the median
-    distance from a recording to the nearest recording of another symbol)."""
+    """The user's own recordings as exemplars: sequences (`exemplar_sequences`), labels, and a distance scale
+    (half the median DTW distance from a recording to the nearest recording of another symbol)."""
     if len({r.label for r in recs}) < 2:
         return None
-    feats = feature_matrix(recs)
+    seqs = exemplar_sequences(recs)
     labels = np.array([r.label for r in recs])
-    d = cdist(feats, feats)
+    d = dtw_distances(seqs, seqs)
     other = np.where(labels[:, None] != labels[None, :], d, np.inf).min(axis=1)
-    return feats, labels, float(0.5 * np.median(other))
+    return seqs, labels, float(0.5 * np.median(other))
 
 
 def train(recs, model: str = "strong", seed: int = 0, negatives=(), **kw) -> GestureModel:

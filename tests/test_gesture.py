@@ -149,3 +149,52 @@ def test_rejection_is_one_threshold_on_the_best_symbol(small_sets):
     labels = [lab for lab, _ in model.predict(test)]
     below = proba[:, sym].max(axis=1) < model.threshold
     assert [lab == REJECT for lab in labels] == list(below) and 0 < below.sum() < len(test)
+
+
+def _textbook_dtw(a, b, band):
+    n = len(a)
+    D = np.full((n + 1, n + 1), np.inf)
+    D[0, 0] = 0.0
+    for i in range(1, n + 1):
+        for j in range(max(1, i - band), min(n, i + band) + 1):
+            D[i, j] = np.linalg.norm(a[i - 1] - b[j - 1]) + min(D[i - 1, j], D[i, j - 1], D[i - 1, j - 1])
+    return D[n, n]
+
+
+def test_dtw_distances_follow_the_textbook_recurrence():
+    from painter.gesture import dtw_distances
+
+    rng = np.random.default_rng(3)
+    A, B = rng.normal(size=(4, 20, 3)), rng.normal(size=(6, 20, 3))
+    for band in (0, 3, 19):
+        want = np.array([[_textbook_dtw(a, b, band) for b in B] for a in A])
+        np.testing.assert_allclose(dtw_distances(A, B, band), want, rtol=1e-5)
+    # band 0 is the plain sum of pointwise distances; a time-shifted copy is near only with a band
+    np.testing.assert_allclose(dtw_distances(A[:1], A[:1], 0), [[0.0]], atol=1e-6)
+    shifted = np.concatenate([A[:1, :1], A[:1, :-1]], axis=1)
+    assert dtw_distances(shifted, A[:1], 3)[0, 0] < 0.5 * dtw_distances(shifted, A[:1], 0)[0, 0]
+
+
+def test_a_new_user_with_one_recording_per_letter_beats_the_1nn_baseline(recordings_dir, tmp_path):
+    """Item 6: one recording of each letter plus simulated users, tested on the user's other recordings."""
+    import re
+
+    from sklearn.neighbors import KNeighborsClassifier
+
+    from painter.gesture import feature_matrix
+
+    real = load_folder(recordings_dir)
+    first = [r for r in real if re.search(r"_1\.csv$", r.source)]
+    rest = [r for r in real if not re.search(r"_1\.csv$", r.source)]
+    knn = KNeighborsClassifier(1).fit(feature_matrix(first), [r.label for r in first])
+    baseline = np.mean(knn.predict(feature_matrix(rest)) == np.array([r.label for r in rest]))
+    sim = synthetic_dataset("SKOLJ", users=20, per_user=1, seed=5)
+    model = train_strong(sim + first, negatives=synthetic_non_gestures(20, seed=6, symbols="SKOLJ"), epochs=10,
+                         width=16, seed=0, real_weight=10.0)
+    assert model.exemplars is not None and len(model.exemplars[1]) == len(first)
+    acc = evaluate(model, rest)["accuracy"]
+    assert acc > baseline + 0.03, (acc, baseline)
+    back = GestureModel.load(model.save(tmp_path / "user.safetensors"))  # the exemplars travel with the model
+    assert [x for x, _ in back.predict(rest)] == [x for x, _ in model.predict(rest)]
+    back.exemplars = None
+    assert evaluate(back, rest)["accuracy"] < acc  # without them the simulated users alone do worse

@@ -5,8 +5,10 @@
 
 Rows: the paper's protocol on the shared recordings; a strong model trained on simulated users only and
 tested on the shared real recordings (sim-to-real); one-shot and three-shot adaptation (recordings 1, or
-1-3, of each letter plus simulated users; tested on the other shared recordings) beside the 1-nearest-
-neighbour baseline on the 30 paper features; accuracy on simulated users left out of training (SKOLJ, and
+1-3, of each letter plus simulated users, real weight 10 as `gesture train`; tested on the other shared
+recordings; the user's recordings act as DTW exemplars) beside the 1-nearest-
+neighbour baseline on the 30 paper features; a letter recorded once among letters recorded eight times
+(S, K, O, L in turn: what the shipped model knows of J); accuracy on simulated users left out of training (SKOLJ, and
 all symbols with the shipped model); rejection of simulated non-gestures and false rejections of real
 letters; milliseconds per gesture. Timings on a shared machine are inflated.
 """
@@ -84,7 +86,7 @@ def main() -> int:
         log(f"{name} ...")
         train = [r for r in real if _number(r) <= shots]
         test = [r for r in real if _number(r) > shots]
-        m = train_strong(sim + train, negatives=neg, epochs=args.epochs, seed=args.seed, real_weight=100.0,
+        m = train_strong(sim + train, negatives=neg, epochs=args.epochs, seed=args.seed, real_weight=10.0,
                          calibration=calib)
         res = evaluate(m, test)
         rows[f"{name} + sim"] = {"value": res["accuracy"], "n": len(test), "rejected": res["rejected"]}
@@ -94,6 +96,20 @@ def main() -> int:
         rows[f"{name} 1-NN baseline"] = {"value": one_nn(train, test), "n": len(test)}
         if shots == 1:
             m_one = m
+
+    # the shipped model's J: one real recording of a letter among many of the others (each letter in turn)
+    log("a letter recorded once among letters recorded eight times ...")
+    once, once_nn, n_once = [], [], 0
+    for letter in [s for s in skolj if sum(r.label == s for r in real) >= 9]:
+        train = [r for r in real if _number(r) <= (1 if r.label == letter else 8)]
+        test = [r for r in real if r.label == letter and _number(r) > 1]
+        m = train_strong(sim + train, negatives=neg, epochs=args.epochs, seed=args.seed, real_weight=10.0,
+                         calibration=calib)
+        once.append(evaluate(m, test)["accuracy"] * len(test))
+        once_nn.append(one_nn(train, test) * len(test))
+        n_once += len(test)
+    rows["letter recorded once, others 8 times + sim"] = {"value": sum(once) / n_once, "n": n_once}
+    rows["letter recorded once, others 8 times 1-NN baseline"] = {"value": sum(once_nn) / n_once, "n": n_once}
 
     log("all symbols, shipped model ...")
     shipped = default_model()
