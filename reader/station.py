@@ -85,6 +85,7 @@ class Track:
         self.patches = []  # (x0, y0, bgr patch of light above the background)
         self.mover = False
         self.from_edge = False
+        self.dark_before = 0.0  # darkness before it lit, once it counts as part of a character
         self.checked_s = 0.0
 
     @property
@@ -233,12 +234,14 @@ class Station:
                     self.log(f"light moving steadily since {tr.t0:.1f}s ignored (not the painting light)")
             if tr.on_s >= self._on_s_needed(tr) and not tr.mover and tr not in self.char_tracks \
                     and self._in_region(tr):
+                # how long it was dark before this light: a short flash after a dark spell is judged when it ends
+                tr.dark_before = tr.t0 - self.last_lit if self.char_tracks and self.last_lit is not None else 0.0
                 self.char_tracks.append(tr)
                 if self.char_t0 is None:
                     self.char_t0 = tr.t0
                     if self.message is None:
                         self.message = Message(t0=round(tr.t0, 1))
-        self.char_tracks = [tr for tr in self.char_tracks if not tr.mover]
+        self.char_tracks = [tr for tr in self.char_tracks if not tr.mover and not self._flash(tr, t)]
         if self.char_tracks:
             self.char_t0 = min(tr.t0 for tr in self.char_tracks)
             if self.message is not None and not self.message.chars:
@@ -263,6 +266,12 @@ class Station:
             return self.mover_s
         return self.min_on_s if self._near_char(tr) else self.lone_on_s
 
+    def _flash(self, tr: Track, t: float) -> bool:
+        """A light beside the character that lit after `peek_s` of darkness and went out again within
+        `lone_on_s`: a beacon's flash passing the letter, not a stroke (every planned stroke is lit for over a
+        second). Dropped with its light, so the darkness since the character's last stroke goes on."""
+        return t - tr.t1 >= 0.25 and tr.on_s < self.lone_on_s and tr.dark_before >= self.peek_s
+
     def _near_char(self, tr: Track) -> bool:
         """Is the light within half a character's size of the character being painted?"""
         if not self.char_tracks:
@@ -277,10 +286,12 @@ class Station:
 
     def _next_stroke_starting(self) -> bool:
         """A light beside the character lit up before the gap would have ended it and shines still, not yet
-        long enough to count: the character's next stroke, most likely (the gap ended when it lit)."""
+        the `min_on_s` it needs to count: the character's next stroke, most likely (the gap ended when it
+        lit). The character waits at most `min_on_s` for it; a light from the frame's edge is no stroke."""
         deadline = self.last_lit + self.char_gap_s
-        return any(not tr.mover and tr not in self.char_tracks and tr.t0 < deadline and tr.t1 >= self.last_t - 1e-9
-                   and self._near_char(tr) for tr in self.tracks)
+        return any(not tr.mover and not tr.from_edge and tr not in self.char_tracks and tr.t0 < deadline
+                   and tr.on_s < self.min_on_s and tr.t1 >= self.last_t - 1e-9 and self._near_char(tr)
+                   for tr in self.tracks)
 
     def _in_region(self, tr: Track) -> bool:
         if self.region is None:

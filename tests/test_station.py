@@ -131,7 +131,7 @@ def test_a_far_painting_light_that_starts_slowly_is_not_taken_for_a_fixed_lamp()
     assert len(st.messages) == 1 and len(st.messages[0].chars) == 1
 
 
-def _beacon_scene(text: str, **station):
+def _beacon_scene(text: str, start_s: float = 0.0, end_s: float | None = None, **station):
     """`text` painted 6 m away, filmed at 60 fps in a city scene with an aircraft beacon crossing above the
     letter: its dim glow between flashes makes each flash a light of about 0.3 s (the render options of
     `tools/bench_reader.py`'s random-conditions-0, where the station once misread I N X)."""
@@ -147,8 +147,8 @@ def _beacon_scene(text: str, **station):
     t = 0.0
     for i, frame in enumerate(render_frames(log, cam, scene="city", distractors=1, noise=4.01, gain=1.885,
                                             shot=0.696, hot_pixels=44.8, led=1214.8, moon=True, stars=0.57,
-                                            codec_quality=79, seed=1833516013)):
-        t = i / cam.fps
+                                            codec_quality=79, seed=1833516013, start_s=start_s, end_s=end_s)):
+        t = start_s + i / cam.fps
         st.feed(t, frame)
     st.finish(t)
     return [(round(c.t0, 1), round(c.t1, 1), c.reading.symbol) for m in st.messages for c in m.chars], st
@@ -168,3 +168,38 @@ def test_the_next_stroke_lit_just_before_the_gap_ends_keeps_the_character_open()
     dark have passed: the station must see the stroke already lit and not cut the X into two strokes."""
     chars, _ = _beacon_scene("X")
     assert [c[2] for c in chars] == ["X"], chars
+
+
+def test_a_flash_beside_the_letter_in_the_gap_is_not_part_of_the_character():
+    """A beacon crossing just above a letter flashed 0.23 s right beside M, in the dark before N, and
+    joined M and N into one character read as M (random-conditions-0 of tools/bench_reader.py). Here the
+    same in drawn frames: a stroke, a 0.25 s flash beside it 0.8 s later, then a stroke 2 s after the
+    first. A light that comes after half a second of darkness and is gone within 0.5 s is a flash: it
+    neither ends the gap nor enters the composite."""
+    import numpy as np
+
+    def frame(points):
+        f = np.zeros((360, 640, 3), np.uint8)
+        for x, y in points:
+            cv2.circle(f, (int(x), int(y)), 3, (255, 255, 255), -1)
+        return f
+
+    import re
+
+    lines = []
+    st = Station(default_reader(), station="s", message_gap_s=1e9, log=lines.append)
+    fps = 30.0
+    for i in range(int(7.5 * fps)):
+        t = i / fps
+        lights = []
+        if 1.0 <= t <= 2.5:  # the first stroke: down a line
+            lights.append((300, 120 + 80 * (t - 1.0)))
+        if 3.3 <= t <= 3.55:  # the flash, beside the top of the line
+            lights.append((330, 110))
+        if 4.5 <= t <= 6.0:  # the next character's stroke: across
+            lights.append((250 + 80 * (t - 4.5), 180))
+        st.feed(t, frame(lights))
+    st.finish(7.5)
+    # each light the station cut is logged with its span, whatever the reader made of it
+    spans = [tuple(float(v) for v in m.groups()) for ln in lines if (m := re.search(r" at ([\d.]+)-([\d.]+)s ", ln))]
+    assert spans == [(1.0, 2.5), (4.5, 6.0)], lines
