@@ -273,14 +273,15 @@ class Station:
         return t - tr.t1 >= 0.25 and tr.on_s < self.lone_on_s and tr.dark_before >= self.peek_s
 
     def _near_char(self, tr: Track) -> bool:
-        """Is the light within half a character's size of the character being painted?"""
+        """Is the light within the size of the character painted so far of it? (The strokes so far may be one
+        bar of an E, half the letter's height away from where the next stroke starts.)"""
         if not self.char_tracks:
             return False
         x0 = min(c.box[0] for c in self.char_tracks)
         y0 = min(c.box[1] for c in self.char_tracks)
         x1 = max(c.box[2] for c in self.char_tracks)
         y1 = max(c.box[3] for c in self.char_tracks)
-        m = 0.5 * max(x1 - x0, y1 - y0)
+        m = max(x1 - x0, y1 - y0)
         cx, cy = (tr.box[0] + tr.box[2]) / 2, (tr.box[1] + tr.box[3]) / 2
         return x0 - m <= cx <= x1 + m and y0 - m <= cy <= y1 + m
 

@@ -203,3 +203,27 @@ def test_a_flash_beside_the_letter_in_the_gap_is_not_part_of_the_character():
     # each light the station cut is logged with its span, whatever the reader made of it
     spans = [tuple(float(v) for v in m.groups()) for ln in lines if (m := re.search(r" at ([\d.]+)-([\d.]+)s ", ln))]
     assert spans == [(1.0, 2.5), (4.5, 6.0)], lines
+
+
+def test_the_next_stroke_may_start_a_stroke_length_away_from_the_strokes_so_far():
+    """E's first stroke here is its middle bar; the next starts at the top, half the letter's height away.
+    Judged a lone light (0.5 s to count), it came too late: the bar was cut off as a character of its own
+    (random conditions of tools/bench_reader.py, rng 11, third camera)."""
+    from painter.drones.sim import SimDrone
+    from painter.plan import plan_text
+    from reader.camera import Camera
+    from reader.render import render_frames
+
+    log = SimDrone(wind_mps=0.25, seed=5).fly(plan_text("E"))
+    cam = Camera(width=640, height=360, hfov_deg=30.84, distortion=(-0.202, 0.0498, 0.00277, 0.00164),
+                 position=(-1.1255, -5.9013, 1.566), look_at=(-0.0992, 0.0, 1.3743), fps=60.0, shutter_s=0.00564)
+    lines = []
+    st = Station(default_reader(), station="s", log=lines.append)
+    t = 0.0
+    for i, frame in enumerate(render_frames(log, cam, scene="night", distractors=2, noise=4.38, gain=2.05, shot=0.385,
+                                            hot_pixels=31.7, led=540.9, moon=True, stars=0.33, codec_quality=51,
+                                            seed=47365408)):
+        t = i / cam.fps
+        st.feed(t, frame)
+    st.finish(t)
+    assert any(ln.startswith("character 1 at 4.6-11.4s") for ln in lines), lines
