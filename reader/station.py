@@ -85,7 +85,7 @@ class Track:
         self.patches = []  # (x0, y0, bgr patch of light above the background)
         self.mover = False
         self.from_edge = False
-        self.dark_before = 0.0  # darkness before it lit, once it counts as part of a character
+        self.continues = True  # lit where and when the character's light was last seen (a broken-off piece)
         self.checked_s = 0.0
 
     @property
@@ -234,8 +234,8 @@ class Station:
                     self.log(f"light moving steadily since {tr.t0:.1f}s ignored (not the painting light)")
             if tr.on_s >= self._on_s_needed(tr) and not tr.mover and tr not in self.char_tracks \
                     and self._in_region(tr):
-                # how long it was dark before this light: a short flash after a dark spell is judged when it ends
-                tr.dark_before = tr.t0 - self.last_lit if self.char_tracks and self.last_lit is not None else 0.0
+                # a short light that does not carry on from the character's light is judged when it ends
+                tr.continues = self._continues(tr, gate)
                 self.char_tracks.append(tr)
                 if self.char_t0 is None:
                     self.char_t0 = tr.t0
@@ -267,10 +267,18 @@ class Station:
         return self.min_on_s if self._near_char(tr) else self.lone_on_s
 
     def _flash(self, tr: Track, t: float) -> bool:
-        """A light beside the character that lit after `peek_s` of darkness and went out again within
-        `lone_on_s`: a beacon's flash passing the letter, not a stroke (every planned stroke is lit for over a
-        second). Dropped with its light, so the darkness since the character's last stroke goes on."""
-        return t - tr.t1 >= 0.25 and tr.on_s < self.lone_on_s and tr.dark_before >= self.peek_s
+        """A light beside the character that went out within `lone_on_s` and did not carry on from the
+        character's light: a beacon's flash passing the letter, not a stroke (every planned stroke is lit for
+        over a second). Dropped with its light, so the darkness since the character's last stroke goes on."""
+        return t - tr.t1 >= 0.25 and tr.on_s < self.lone_on_s and not tr.continues
+
+    def _continues(self, tr: Track, gate: float) -> bool:
+        """Did `tr` light up within a quarter second and two gates of where the character's light was last
+        seen (the tracker lost the LED for a moment), or is it the character's first light?"""
+        if not self.char_tracks:
+            return True
+        last = max(self.char_tracks, key=lambda c: c.t1)
+        return tr.t0 - last.t1 <= 0.25 and float(np.hypot(*np.subtract(tr.xy[0], last.xy[-1]))) <= 2 * gate
 
     def _near_char(self, tr: Track) -> bool:
         """Is the light within the size of the character painted so far of it? (The strokes so far may be one

@@ -170,12 +170,13 @@ def test_the_next_stroke_lit_just_before_the_gap_ends_keeps_the_character_open()
     assert [c[2] for c in chars] == ["X"], chars
 
 
-def test_a_flash_beside_the_letter_in_the_gap_is_not_part_of_the_character():
+@pytest.mark.parametrize("flash", [(3.3, 3.55), (2.7, 2.95)])  # well into the gap; just after the stroke
+def test_a_flash_beside_the_letter_in_the_gap_is_not_part_of_the_character(flash):
     """A beacon crossing just above a letter flashed 0.23 s right beside M, in the dark before N, and
     joined M and N into one character read as M (random-conditions-0 of tools/bench_reader.py). Here the
-    same in drawn frames: a stroke, a 0.25 s flash beside it 0.8 s later, then a stroke 2 s after the
-    first. A light that comes after half a second of darkness and is gone within 0.5 s is a flash: it
-    neither ends the gap nor enters the composite."""
+    same in drawn frames: a stroke, a 0.25 s flash beside it, then a stroke 2 s after the first. A light
+    that is gone within 0.5 s and did not carry on from where the painting light was last seen is a flash:
+    it neither ends the gap nor enters the composite."""
     import numpy as np
 
     def frame(points):
@@ -194,7 +195,7 @@ def test_a_flash_beside_the_letter_in_the_gap_is_not_part_of_the_character():
         lights = []
         if 1.0 <= t <= 2.5:  # the first stroke: down a line
             lights.append((300, 120 + 80 * (t - 1.0)))
-        if 3.3 <= t <= 3.55:  # the flash, beside the top of the line
+        if flash[0] <= t <= flash[1]:  # the flash, beside the top of the line
             lights.append((330, 110))
         if 4.5 <= t <= 6.0:  # the next character's stroke: across
             lights.append((250 + 80 * (t - 4.5), 180))
