@@ -16,7 +16,6 @@ from pathlib import Path
 
 import numpy as np
 from scipy.signal import butter, filtfilt
-from scipy.spatial.distance import cdist
 
 from .errors import InputError
 from .fileio import atomic_write_bytes, atomic_write_text, read_json
@@ -33,15 +32,19 @@ _LEGACY_MODEL = _MODELS / "gesture.skops"
 _BUTTER = butter(3, 0.2)  # the paper's low-pass, designed once
 
 
-def paper_features(rec: ImuRecording | np.ndarray) -> np.ndarray:
-    """The paper's 30 features of one gesture: filtfilt(butter(3, 0.2)) then 10 window means per axis."""
+def _smoothed(rec: ImuRecording | np.ndarray) -> np.ndarray:
+    """The paper's low-pass of one gesture: filtfilt(butter(3, 0.2)) of each axis."""
     accel = rec.accel if isinstance(rec, ImuRecording) else np.asarray(rec, dtype=float)
     if accel.ndim != 2 or accel.shape[1] != 3 or len(accel) < N_WINDOWS:
         raise InputError(f"a gesture needs at least {N_WINDOWS} samples of 3 axes, got shape {accel.shape}")
     b, a = _BUTTER
-    padlen = min(3 * max(len(a), len(b)), len(accel) - 1)
-    smooth = filtfilt(b, a, accel, axis=0, padlen=padlen)
-    w = len(accel) // N_WINDOWS
+    return filtfilt(b, a, accel, axis=0, padlen=min(3 * max(len(a), len(b)), len(accel) - 1))
+
+
+def paper_features(rec: ImuRecording | np.ndarray) -> np.ndarray:
+    """The paper's 30 features of one gesture: filtfilt(butter(3, 0.2)) then 10 window means per axis."""
+    smooth = _smoothed(rec)
+    w = len(smooth) // N_WINDOWS
     return smooth[: w * N_WINDOWS].reshape(N_WINDOWS, w, 3).mean(axis=1).T.reshape(-1)
 
 
@@ -57,14 +60,10 @@ DTW_BAND = EXEMPLAR_LEN // 8  # Sakoe-Chiba band: two gestures' timings may diff
 def exemplar_sequences(recs) -> np.ndarray:
     """(n, EXEMPLAR_LEN, 3): each gesture low-passed as the paper does, resampled over its whole duration."""
     out = np.empty((len(recs), EXEMPLAR_LEN, 3))
-    b, a = _BUTTER
     for i, r in enumerate(recs):
-        accel = r.accel
-        if len(accel) < N_WINDOWS:
-            raise InputError(f"a gesture needs at least {N_WINDOWS} samples, got {len(accel)}")
-        smooth = filtfilt(b, a, accel, axis=0, padlen=min(3 * max(len(a), len(b)), len(accel) - 1))
-        pos = np.linspace(0, len(accel) - 1, EXEMPLAR_LEN)
-        out[i] = np.column_stack([np.interp(pos, np.arange(len(accel)), smooth[:, k]) for k in range(3)])
+        smooth = _smoothed(r)
+        pos = np.linspace(0, len(smooth) - 1, EXEMPLAR_LEN)
+        out[i] = np.column_stack([np.interp(pos, np.arange(len(smooth)), smooth[:, k]) for k in range(3)])
     return out
 
 

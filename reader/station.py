@@ -232,7 +232,7 @@ class Station:
                 if tr.steady_mover(self.mover_s):
                     tr.mover, tr.patches = True, []
                     self.log(f"light moving steadily since {tr.t0:.1f}s ignored (not the painting light)")
-            if tr.on_s >= self._on_s_needed(tr) and not tr.mover and tr not in self.char_tracks \
+            if not tr.mover and tr not in self.char_tracks and tr.on_s >= self._on_s_needed(tr) \
                     and self._in_region(tr):
                 # a short light that does not carry on from the character's light is judged when it ends
                 tr.continues = self._continues(tr, gate)
@@ -285,10 +285,7 @@ class Station:
         bar of an E, half the letter's height away from where the next stroke starts.)"""
         if not self.char_tracks:
             return False
-        x0 = min(c.box[0] for c in self.char_tracks)
-        y0 = min(c.box[1] for c in self.char_tracks)
-        x1 = max(c.box[2] for c in self.char_tracks)
-        y1 = max(c.box[3] for c in self.char_tracks)
+        x0, y0, x1, y1 = self._char_box()
         m = max(x1 - x0, y1 - y0)
         cx, cy = (tr.box[0] + tr.box[2]) / 2, (tr.box[1] + tr.box[3]) / 2
         return x0 - m <= cx <= x1 + m and y0 - m <= cy <= y1 + m
@@ -325,16 +322,21 @@ class Station:
             self._close_message(t)
 
     # --- characters and messages ----------------------------------------------------------------
+    def _char_box(self) -> tuple:
+        """(x0, y0, x1, y1): the box holding the current character's light so far (full-resolution pixels)."""
+        box = [self.shape[1], self.shape[0], 0, 0]
+        for tr in self.char_tracks:
+            box = [min(box[0], tr.box[0]), min(box[1], tr.box[1]), max(box[2], tr.box[2]), max(box[3], tr.box[3])]
+        return tuple(box)
+
     def _composite(self) -> tuple[np.ndarray, tuple]:
         """The current character's composite (full frame) and the box holding its light."""
         img = np.zeros(self.shape, np.uint8)
-        box = [self.shape[1], self.shape[0], 0, 0]
         for tr in self.char_tracks:
             for x0, y0, p in tr.patches:
                 roi = img[y0:y0 + p.shape[0], x0:x0 + p.shape[1]]
                 cv2.max(roi, p, dst=roi)
-            box = [min(box[0], tr.box[0]), min(box[1], tr.box[1]), max(box[2], tr.box[2]), max(box[3], tr.box[3])]
-        return img, tuple(box)
+        return img, self._char_box()
 
     def _read_current(self) -> tuple[Reading, np.ndarray, tuple]:
         img, (x0, y0, x1, y1) = self._composite()

@@ -82,12 +82,16 @@ def main() -> int:
     rows["sim-to-real SKOLJ"] = {"value": evaluate(m_sim, real)["accuracy"], "n": len(real)}
     rows["left-out sim users SKOLJ"] = {"value": evaluate(m_sim, held_sim)["accuracy"], "n": len(held_sim)}
 
+    def adapted(user):
+        """A strong model of the simulated users plus the user's recordings, as `gesture train` weighs them."""
+        return train_strong(sim + user, negatives=neg, epochs=args.epochs, seed=args.seed, real_weight=10.0,
+                            calibration=calib)
+
     for shots, name in ((1, "one-shot"), (3, "three-shot")):
         log(f"{name} ...")
         train = [r for r in real if _number(r) <= shots]
         test = [r for r in real if _number(r) > shots]
-        m = train_strong(sim + train, negatives=neg, epochs=args.epochs, seed=args.seed, real_weight=10.0,
-                         calibration=calib)
+        m = adapted(train)
         res = evaluate(m, test)
         rows[f"{name} + sim"] = {"value": res["accuracy"], "n": len(test), "rejected": res["rejected"]}
         threshold, m.threshold = m.threshold, 0.0
@@ -103,9 +107,7 @@ def main() -> int:
     for letter in [s for s in skolj if sum(r.label == s for r in real) >= 9]:
         train = [r for r in real if _number(r) <= (1 if r.label == letter else 8)]
         test = [r for r in real if r.label == letter and _number(r) > 1]
-        m = train_strong(sim + train, negatives=neg, epochs=args.epochs, seed=args.seed, real_weight=10.0,
-                         calibration=calib)
-        once.append(evaluate(m, test)["accuracy"] * len(test))
+        once.append(evaluate(adapted(train), test)["accuracy"] * len(test))
         once_nn.append(one_nn(train, test) * len(test))
         n_once += len(test)
     rows["letter recorded once, others 8 times + sim"] = {"value": sum(once) / n_once, "n": n_once}
