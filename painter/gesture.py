@@ -175,15 +175,16 @@ class GestureModel:
 
     def predict_proba(self, recs) -> np.ndarray:
         """Probabilities (n, len(classes)), columns in the order of `classes`."""
-        return self._proba_and_kernel(list(recs))[0]
+        return self._proba_and_near(list(recs))[0]
 
-    def _proba_and_kernel(self, recs: list) -> tuple[np.ndarray, np.ndarray]:
-        """Class probabilities and, for strong models with the user's recordings, the exemplar kernel."""
+    def _proba_and_near(self, recs: list) -> tuple[np.ndarray, np.ndarray]:
+        """Class probabilities and how surely each gesture is among the user's own (`_exemplar_mix`; 0 for
+        models without the user's recordings)."""
+        near = np.zeros(len(recs))
         if not recs:
-            return np.zeros((0, len(self.classes))), np.zeros((0, len(self.classes)))
+            return np.zeros((0, len(self.classes))), near
         if self.kind != "strong":
-            proba = self.estimator.predict_proba(feature_matrix(recs))
-            return proba, np.zeros_like(proba)
+            return self.estimator.predict_proba(feature_matrix(recs)), near
         import torch
 
         from . import gestnet
@@ -193,51 +194,74 @@ class GestureModel:
             proba = gestnet.predict_proba(self.estimator, recs)
         finally:
             torch.set_num_threads(threads)
-        kern = self._exemplar_kernel(recs)
         if self.exemplars is not None:
-            proba = self._exemplar_boost(proba, kern)
-        return proba, kern
+            proba, near = self._exemplar_mix(proba, self._exemplar_distances(recs))
+        return proba, near
 
-    #: how strongly a gesture right on one of the user's own recordings is pulled to its symbol: the user's
-    #: recordings outweigh the user-independent network wherever the kernel is not tiny (one-shot on the
-    #: shared recordings: 0.955 at 1000 and 10000, 0.80 at 100)
-    EXEMPLAR_GAIN = 1000.0
-    #: a gesture this close (exemplar kernel) to one of the user's recordings of its symbol is never rejected
-    BYPASS = 0.5
+    # How the user's own recordings (exemplars) change the network's answer. Chosen on the shared recordings
+    # (one-shot, three-shot and one-letter-recorded-once splits, three training seeds) together with simulated
+    # users and non-gestures, which must not change: see the README's gesture section.
+    #: a gesture is among the user's own when its nearest recording of theirs is closer than NEAR x the scale
+    #: (half the median distance from one of their recordings to the nearest of another symbol)
+    NEAR = 1.75
+    #: there, the symbols the user recorded are ranked by DTW: softmax(-(d_c / scale)^2 / SHARPNESS)
+    SHARPNESS = 0.25
+    #: and pulled as a group against the symbols the user did not record, by 1 + gain x nearness
+    EXEMPLAR_GAIN = 10.0
+    #: a gesture this surely among the user's own is never rejected
+    BYPASS = 0.9
 
-    def _exemplar_boost(self, proba: np.ndarray, kern: np.ndarray) -> np.ndarray:
-        """Pull each gesture toward the symbols of the user's own recordings it lies close to (DTW distance):
-        p_c * (1 + gain * exp(-(d_c / scale)^2)), d_c the distance to the nearest recording of symbol c."""
-        out = proba * (1 + self.EXEMPLAR_GAIN * kern)
-        return out / out.sum(axis=1, keepdims=True)
+    def _exemplar_mix(self, proba: np.ndarray, dist: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The network's probabilities `proba` with the user's recordings taken in (`dist`: DTW distance to
+        the nearest recording of each class, inf where the user recorded none); and each gesture's nearness.
 
-    def _exemplar_kernel(self, recs) -> np.ndarray:
-        """exp(-(d_c / scale)^2) per gesture and class: 1 on one of the user's recordings of c, 0 far away;
-        d_c the DTW distance (`dtw_distances`) to the nearest of the user's recordings of c."""
-        k = np.zeros((len(recs), len(self.classes)))
-        if self.exemplars is None:
-            return k
-        seqs, labels, scale = self.exemplars
+        Nearness w = sigmoid((NEAR s - d_min) / (0.1 s)). Within the symbols the user recorded, the answer is
+        the geometric blend Q^w p^(1-w) of the DTW ranking Q and the network's p (renormalised over those
+        symbols): near the user's own gestures their recordings decide which of their symbols it is (a
+        network trained on simulated users reads a real user's letters far worse than a nearest neighbour
+        does), far from them the network is unchanged."""
+        _, _, scale = self.exemplars
+        rec = np.isfinite(dist).all(axis=0)
+        d = dist[:, rec]
+        z = -((d / scale) ** 2) / self.SHARPNESS
+        q = np.exp(z - z.max(axis=1, keepdims=True))
+        q /= q.sum(axis=1, keepdims=True)
+        w = 1 / (1 + np.exp(np.clip((d.min(axis=1) - self.NEAR * scale) / (0.1 * scale), -50, 50)))
+        group = proba[:, rec].sum(axis=1)
+        within = np.maximum(proba[:, rec] / np.maximum(group, 1e-12)[:, None], 1e-12)
+        inner = q ** w[:, None] * within ** (1 - w[:, None])
+        inner /= inner.sum(axis=1, keepdims=True)
+        out = proba.copy()
+        out[:, rec] = (group * (1 + self.EXEMPLAR_GAIN * w))[:, None] * inner
+        return out / out.sum(axis=1, keepdims=True), w
+
+    def _exemplar_distances(self, recs) -> np.ndarray:
+        """DTW distance (`dtw_distances`) from each gesture to the nearest of the user's recordings of each
+        class (n, len(classes)); inf for the classes the user did not record."""
+        seqs, labels, _ = self.exemplars
         d = dtw_distances(exemplar_sequences(recs), seqs)
+        out = np.full((len(recs), len(self.classes)), np.inf)
         for j, c in enumerate(self.classes):
             mask = labels == c
             if mask.any():
-                k[:, j] = np.exp(-(d[:, mask].min(axis=1) / scale) ** 2)
-        return k
+                out[:, j] = d[:, mask].min(axis=1)
+        return out
 
     def predict(self, recs) -> list[tuple[str, float]]:
         """(label or '-', confidence) for each recording.
 
         '-' when the best symbol's probability is below the calibrated threshold (the "not a gesture" class
         takes probability from the symbols, so a shake or half a letter falls below it), unless the gesture is
-        close to one of the user's own recordings of that symbol."""
+        surely among the user's own (`BYPASS`) and its symbol one the user recorded."""
         recs = list(recs)
-        proba, near = self._proba_and_kernel(recs)
+        proba, near = self._proba_and_near(recs)
         sym = np.flatnonzero([c != REJECT for c in self.classes])
+        recorded = set(self.exemplars[1]) if self.exemplars is not None else set()
         out = []
-        for p, kern in zip(proba, near):
+        for p, w in zip(proba, near):
             best = int(sym[np.argmax(p[sym])])
-            if p[best] < self.threshold and kern[best] < self.BYPASS:
+            bypass = w >= self.BYPASS and self.classes[best] in recorded
+            if p[best] < self.threshold and not bypass:
                 out.append((REJECT, float(1 - p[best])))
             else:
                 out.append((self.classes[best], float(p[best])))

@@ -198,3 +198,24 @@ def test_a_new_user_with_one_recording_per_letter_beats_the_1nn_baseline(recordi
     assert [x for x, _ in back.predict(rest)] == [x for x, _ in model.predict(rest)]
     back.exemplars = None
     assert evaluate(back, rest)["accuracy"] < acc  # without them the simulated users alone do worse
+
+
+def test_the_users_recordings_decide_among_their_symbols_only_near_their_gestures():
+    """`_exemplar_mix`: near the user's recordings (DTW distance within NEAR scales) the nearest recording's
+    symbol wins even over a confident network; far from them the network's answer is all but unchanged."""
+    classes = ["A", "J", "L", "S", REJECT]
+    model = GestureModel(None, classes, kind="strong")
+    scale = 5.0
+    model.exemplars = (np.zeros((3, 32, 3), np.float32), np.array(["J", "L", "S"]), scale)
+    proba = np.array([[0.001, 0.001, 0.99, 0.004, 0.004],    # the network: surely L
+                      [0.001, 0.001, 0.99, 0.004, 0.004],
+                      [0.6, 0.001, 0.39, 0.005, 0.004]])     # the network: A, a symbol the user never recorded
+    inf = np.inf
+    dist = np.array([[inf, 0.8 * scale, 1.2 * scale, 1.5 * scale, inf],   # among the user's own, nearest J
+                     [inf, 3.0 * scale, 3.5 * scale, 4.0 * scale, inf],   # far from all of them
+                     [inf, 3.0 * scale, 3.1 * scale, 4.0 * scale, inf]])
+    out, near = model._exemplar_mix(proba, dist)
+    np.testing.assert_allclose(out.sum(axis=1), 1.0)
+    assert classes[int(np.argmax(out[0]))] == "J" and near[0] > 0.99
+    np.testing.assert_allclose(out[1:], proba[1:], atol=1e-4)        # far: unchanged
+    assert near[1] < 1e-4 and near[2] < 1e-4

@@ -48,43 +48,27 @@ def one_nn(train, test) -> float:
     return float(np.mean(knn.predict(feature_matrix(test)) == np.array([r.label for r in test])))
 
 
-def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--users", type=int, default=100, help="simulated users for training")
-    ap.add_argument("--epochs", type=int, default=15)
-    ap.add_argument("--repeats", type=int, default=3, help="seeds of the paper protocol")
-    ap.add_argument("--data", type=Path, default=REAL)
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--json", action="store_true")
-    args = ap.parse_args()
-    log = (lambda *a: None) if args.json else (lambda *a: print(*a, file=sys.stderr, flush=True))
-    real = load_folder(args.data)
-    skolj = sorted({r.label for r in real})
+def simulated_rows(real, skolj, users: int, epochs: int, seed: int, log) -> dict:
+    """The rows that train on simulated users (sim-to-real, adaptation, left-out users), for one seed: the
+    simulated users, the training seed and the calibration users all change with it."""
     rows = {}
-
-    log("paper protocol ...")
-    runs = [paper_protocol(real, seed=args.seed + k) for k in range(args.repeats)]
-    rows["paper protocol"] = {"value": float(np.mean([r["accuracy"] for r in runs])),
-                              "min": float(np.min([r["accuracy"] for r in runs])),
-                              "n_test": runs[0]["n_test"], "excluded": runs[0]["excluded"]}
-
-    log("simulating users ...")
-    sim = synthetic_dataset(skolj, args.users, 2, seed=args.seed + 1)
-    neg = synthetic_non_gestures(len(sim) // 4, seed=args.seed + 2, symbols=skolj)
-    held_sim = synthetic_dataset(skolj, 20, 2, seed=args.seed + 1000)
-    held_neg = synthetic_non_gestures(200, seed=args.seed + 1001, symbols=skolj)
+    log(f"simulating users (seed {seed}) ...")
+    sim = synthetic_dataset(skolj, users, 2, seed=seed + 1)
+    neg = synthetic_non_gestures(len(sim) // 4, seed=seed + 2, symbols=skolj)
+    held_sim = synthetic_dataset(skolj, 20, 2, seed=seed + 1000)
+    held_neg = synthetic_non_gestures(200, seed=seed + 1001, symbols=skolj)
     # the rejection threshold is calibrated on users left out of training (and out of the test users)
-    calib = synthetic_dataset(skolj, 10, 2, seed=args.seed + 3) + synthetic_non_gestures(100, seed=args.seed + 4,
+    calib = synthetic_dataset(skolj, 10, 2, seed=seed + 3) + synthetic_non_gestures(100, seed=seed + 4,
                                                                                          symbols=skolj)
 
     log("sim-to-real ...")
-    m_sim = train_strong(sim, negatives=neg, epochs=args.epochs, seed=args.seed, calibration=calib)
+    m_sim = train_strong(sim, negatives=neg, epochs=epochs, seed=seed, calibration=calib)
     rows["sim-to-real SKOLJ"] = {"value": evaluate(m_sim, real)["accuracy"], "n": len(real)}
     rows["left-out sim users SKOLJ"] = {"value": evaluate(m_sim, held_sim)["accuracy"], "n": len(held_sim)}
 
     def adapted(user):
         """A strong model of the simulated users plus the user's recordings, as `gesture train` weighs them."""
-        return train_strong(sim + user, negatives=neg, epochs=args.epochs, seed=args.seed, real_weight=10.0,
+        return train_strong(sim + user, negatives=neg, epochs=epochs, seed=seed, real_weight=10.0,
                             calibration=calib)
 
     for shots, name in ((1, "one-shot"), (3, "three-shot")):
@@ -113,6 +97,52 @@ def main() -> int:
     rows["letter recorded once, others 8 times + sim"] = {"value": sum(once) / n_once, "n": n_once}
     rows["letter recorded once, others 8 times 1-NN baseline"] = {"value": sum(once_nn) / n_once, "n": n_once}
 
+    for label, model in (("sim-only", m_sim), ("one-shot", m_one)):
+        rej = np.mean([lab == REJECT for lab, _ in model.predict(held_neg)])
+        false_rej = np.mean([lab == REJECT for lab, _ in model.predict(real)])
+        rows[f"non-gestures rejected ({label})"] = {"value": float(rej), "n": len(held_neg)}
+        rows[f"real letters falsely rejected ({label})"] = {"value": float(false_rej), "n": len(real)}
+    rows["unseen sim users' letters falsely rejected (sim-only)"] = {
+        "value": float(np.mean([lab == REJECT for lab, _ in m_sim.predict(held_sim)])), "n": len(held_sim)}
+    return rows
+
+
+def _mean_rows(runs: list[dict]) -> dict:
+    """One row per measure: the mean over seeds, with the smallest and every seed's value."""
+    out = {}
+    for name in runs[0]:
+        vals = [r[name]["value"] for r in runs]
+        keep = {k: v for k, v in runs[0][name].items() if k in ("n", "note")}
+        out[name] = dict(keep, value=float(np.mean(vals)), min=float(np.min(vals)),
+                         per_seed=[round(float(v), 4) for v in vals])
+    return out
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--users", type=int, default=100, help="simulated users for training")
+    ap.add_argument("--epochs", type=int, default=15)
+    ap.add_argument("--repeats", type=int, default=3, help="seeds of the paper protocol")
+    ap.add_argument("--data", type=Path, default=REAL)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--seeds", type=int, default=3, help="seeds of every row that trains on simulated users "
+                    "(the figure is their mean)")
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args()
+    log = (lambda *a: None) if args.json else (lambda *a: print(*a, file=sys.stderr, flush=True))
+    real = load_folder(args.data)
+    skolj = sorted({r.label for r in real})
+    rows = {}
+
+    log("paper protocol ...")
+    runs = [paper_protocol(real, seed=args.seed + k) for k in range(args.repeats)]
+    rows["paper protocol"] = {"value": float(np.mean([r["accuracy"] for r in runs])),
+                              "min": float(np.min([r["accuracy"] for r in runs])),
+                              "n_test": runs[0]["n_test"], "excluded": runs[0]["excluded"]}
+
+    rows.update(_mean_rows([simulated_rows(real, skolj, args.users, args.epochs, args.seed + k, log)
+                            for k in range(args.seeds)]))
+
     log("all symbols, shipped model ...")
     shipped = default_model()
     held_all = synthetic_dataset(G.SYMBOLS, 10, 1, seed=args.seed + 2000)
@@ -122,13 +152,6 @@ def main() -> int:
     rows["shipped model on shared real"] = {"value": evaluate(shipped, real)["accuracy"], "n": len(real),
                                             "note": "trained on these recordings too"}
 
-    for label, model in (("sim-only", m_sim), ("one-shot", m_one)):
-        rej = np.mean([lab == REJECT for lab, _ in model.predict(held_neg)])
-        false_rej = np.mean([lab == REJECT for lab, _ in model.predict(real)])
-        rows[f"non-gestures rejected ({label})"] = {"value": float(rej), "n": len(held_neg)}
-        rows[f"real letters falsely rejected ({label})"] = {"value": float(false_rej), "n": len(real)}
-    rows["unseen sim users' letters falsely rejected (sim-only)"] = {
-        "value": float(np.mean([lab == REJECT for lab, _ in m_sim.predict(held_sim)])), "n": len(held_sim)}
     held_all_neg = synthetic_non_gestures(200, seed=args.seed + 2001)
     rows["non-gestures rejected (shipped)"] = {
         "value": float(np.mean([lab == REJECT for lab, _ in shipped.predict(held_all_neg)])), "n": len(held_all_neg)}
@@ -149,10 +172,13 @@ def main() -> int:
     if args.json:
         print(json.dumps(result))
         return 0
-    print(f"{'measure':54s} {'value':>8s} {'target':>8s}  n")
+    print(f"{'measure':54s} {'value':>8s} {'min':>6s} {'target':>8s}  n   (value: mean over {args.seeds} seeds "
+          "where a row trains on simulated users, min: the worst seed)")
     for name, row in rows.items():
         tgt = TARGETS.get(name)
-        print(f"{name:54s} {row['value']:8.3f} {'' if tgt is None else ('<= ' if 'ms' in name else '>= ') + str(tgt):>8s}"
+        low = f"{row['min']:6.3f}" if "min" in row else ""
+        print(f"{name:54s} {row['value']:8.3f} {low:>6s} "
+              f"{'' if tgt is None else ('<= ' if 'ms' in name else '>= ') + str(tgt):>8s}"
               f"  {row.get('n', row.get('n_test', ''))}")
     return 0
 
