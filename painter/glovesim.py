@@ -179,8 +179,11 @@ def _power_law(points: np.ndarray, duration: float, rate: float) -> np.ndarray:
     curv = np.linalg.norm(np.cross(d1, d2), axis=1) / np.maximum(np.linalg.norm(d1, axis=1) ** 3, 1e-9)
     width = max(3.0, 0.08 * len(points))
     v = np.exp(gaussian_filter1d(np.log(np.clip(curv, 1.0 / s[-1], None) ** (-1.0 / 3.0)), width, mode="nearest"))
+    # from rest and back to rest as a minimum-jerk start does: distance ~ t^3 there, so speed ~ distance^(2/3)
+    # (a ramp in distance that starts flatter than that leaves the hand creeping near the ends for a long time
+    # and then jerking into motion)
     ramp = np.clip(np.minimum(s, s[-1] - s) / (0.15 * s[-1]), 0, 1)
-    v = v * (np.sin(0.5 * np.pi * ramp) ** 2 + 0.03)
+    v = v * np.maximum(ramp, 1e-4) ** (2.0 / 3.0)
     t = np.concatenate([[0], np.cumsum(seg / (0.5 * (v[1:] + v[:-1])))])
     t = t * duration / t[-1]
     n = max(2, int(round(duration * rate)))

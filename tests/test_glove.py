@@ -84,6 +84,23 @@ def test_simulated_hand_moves_within_the_users_effort_and_draws_a_letter_in_seco
         assert 0.4 < len(xyz) / 250.0 < 4.0
 
 
+def test_a_curve_starts_and_ends_at_rest_as_a_minimum_jerk_movement_does():
+    """A round letter is traversed from rest to rest without creeping at the ends: the first and the last 5 %
+    of the way take about as long as a minimum-jerk movement needs for them (17 % of the time), and the
+    speed stays near its mean in between (a circle has the same curvature everywhere)."""
+    from painter.glovesim import _power_law
+
+    th = np.linspace(0, 2 * np.pi, 200)
+    circle = np.column_stack([0.2 * np.cos(th), np.zeros_like(th), 0.2 * np.sin(th)])
+    traj = _power_law(circle, 1.0, 250.0)
+    way = np.concatenate([[0], np.cumsum(np.linalg.norm(np.diff(traj, axis=0), axis=1))]) / 0.4 / np.pi
+    assert abs(way[-1] - 1) < 0.02
+    first, last = np.argmax(way >= 0.05) / len(way), 1 - np.argmax(way >= 0.95) / len(way)
+    assert 0.1 < first < 0.22 and 0.1 < last < 0.22, (first, last)
+    speed = np.linalg.norm(np.gradient(traj, axis=0), axis=1)
+    assert speed.max() < 1.6 * speed.mean()
+
+
 def test_simulator_draws_every_symbol_and_users_differ(tmp_path):
     recs = synthetic_dataset(G.SYMBOLS, users=1, per_user=1, seed=3)
     assert [r.label for r in recs] == list(G.SYMBOLS)

@@ -60,6 +60,18 @@ def path_in_plane(rec):
     return np.cumsum(v, axis=0) / rec.rate_hz
 
 
+def cycles_per_gesture(recs) -> np.ndarray:
+    """Per gesture: the spectral centroid of the low-passed motion on the gesture's own time axis (the
+    paper's filter, resampled to 32 points), in cycles per gesture: how many acceleration swings a letter
+    takes whatever its duration. A jerky start or end, or a letter cut into many stop-and-go pieces, raises it."""
+    from painter.gesture import exemplar_sequences
+    x = exemplar_sequences(recs)
+    x = x - x.mean(axis=1, keepdims=True)
+    power = (np.abs(np.fft.rfft(x, n=128, axis=1)) ** 2).sum(axis=2)
+    f = np.fft.rfftfreq(128, 1 / 32)
+    return (power * f).sum(axis=1) / power.sum(axis=1)
+
+
 def summary(recs):
     lens = np.array([len(r) for r in recs])
     means = np.array([r.accel.mean(axis=0) for r in recs])
@@ -71,7 +83,9 @@ def summary(recs):
             "axis_std": spreads.mean(axis=0).round(3).tolist(),
             "clipped_fraction": float(np.mean([np.mean(np.abs(r.accel) >= 1.9999) for r in recs])),
             "plane_normal_axis_abs": normal.round(3).tolist(), "vibration_sd": vib.round(3).tolist(),
-            "duration_s_mean": float(np.mean([len(r) / r.rate_hz for r in recs]))}
+            "duration_s_mean": float(np.mean([len(r) / r.rate_hz for r in recs])),
+            "cycles_per_gesture": {lab: round(float(cycles_per_gesture([r for r in recs if r.label == lab]).mean()), 2)
+                                   for lab in sorted({r.label for r in recs})}}
 
 
 def main():
