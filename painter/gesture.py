@@ -204,10 +204,9 @@ class GestureModel:
     #: a gesture is among the user's own when its nearest recording of theirs is closer than NEAR x the scale
     #: (half the median distance from one of their recordings to the nearest of another symbol)
     NEAR = 1.75
-    #: there, the symbols the user recorded are ranked by DTW: softmax(-(d_c / scale)^2 / SHARPNESS)
+    #: there, the DTW ranking of the symbols the user recorded, softmax(-(d_c / scale)^2 / SHARPNESS), is
+    #: multiplied into the network's probabilities of those symbols
     SHARPNESS = 0.25
-    #: and pulled as a group against the symbols the user did not record, by 1 + gain x nearness
-    EXEMPLAR_GAIN = 10.0
     #: a gesture this surely among the user's own is never rejected
     BYPASS = 0.9
 
@@ -215,11 +214,10 @@ class GestureModel:
         """The network's probabilities `proba` with the user's recordings taken in (`dist`: DTW distance to
         the nearest recording of each class, inf where the user recorded none); and each gesture's nearness.
 
-        Nearness w = sigmoid((NEAR s - d_min) / (0.1 s)). Within the symbols the user recorded, the answer is
-        the geometric blend Q^w p^(1-w) of the DTW ranking Q and the network's p (renormalised over those
-        symbols): near the user's own gestures their recordings decide which of their symbols it is (a
-        network trained on simulated users reads a real user's letters far worse than a nearest neighbour
-        does), far from them the network is unchanged."""
+        Nearness w = sigmoid((NEAR s - d_min) / (0.1 s)). The probabilities of the symbols the user recorded
+        become p_c Q_c^w, renormalised so that together they keep the network's share: near the user's own
+        gestures the DTW ranking Q is a second opinion as strong as the network, far from them it has no
+        say. The symbols the user did not record and "not a gesture" keep the network's probabilities."""
         _, _, scale = self.exemplars
         rec = np.isfinite(dist).all(axis=0)
         d = dist[:, rec]
@@ -227,13 +225,11 @@ class GestureModel:
         q = np.exp(z - z.max(axis=1, keepdims=True))
         q /= q.sum(axis=1, keepdims=True)
         w = 1 / (1 + np.exp(np.clip((d.min(axis=1) - self.NEAR * scale) / (0.1 * scale), -50, 50)))
-        group = proba[:, rec].sum(axis=1)
-        within = np.maximum(proba[:, rec] / np.maximum(group, 1e-12)[:, None], 1e-12)
-        inner = q ** w[:, None] * within ** (1 - w[:, None])
-        inner /= inner.sum(axis=1, keepdims=True)
+        group = proba[:, rec].sum(axis=1, keepdims=True)
+        inner = np.maximum(proba[:, rec], 1e-12) * q ** w[:, None]
         out = proba.copy()
-        out[:, rec] = (group * (1 + self.EXEMPLAR_GAIN * w))[:, None] * inner
-        return out / out.sum(axis=1, keepdims=True), w
+        out[:, rec] = group * inner / inner.sum(axis=1, keepdims=True)
+        return out, w
 
     def _exemplar_distances(self, recs) -> np.ndarray:
         """DTW distance (`dtw_distances`) from each gesture to the nearest of the user's recordings of each

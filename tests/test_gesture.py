@@ -200,16 +200,17 @@ def test_a_new_user_with_one_recording_per_letter_beats_the_1nn_baseline(recordi
     assert evaluate(back, rest)["accuracy"] < acc  # without them the simulated users alone do worse
 
 
-def test_the_users_recordings_decide_among_their_symbols_only_near_their_gestures():
+def test_the_users_recordings_are_a_second_opinion_only_near_their_gestures():
     """`_exemplar_mix`: near the user's recordings (DTW distance within NEAR scales) the nearest recording's
-    symbol wins even over a confident network; far from them the network's answer is all but unchanged."""
+    symbol wins over a network that leans elsewhere, and the symbols the user recorded keep their share; far
+    from them the network's answer is all but unchanged."""
     classes = ["A", "J", "L", "S", REJECT]
     model = GestureModel(None, classes, kind="strong")
     scale = 5.0
     model.exemplars = (np.zeros((3, 32, 3), np.float32), np.array(["J", "L", "S"]), scale)
-    proba = np.array([[0.001, 0.001, 0.99, 0.004, 0.004],    # the network: surely L
-                      [0.001, 0.001, 0.99, 0.004, 0.004],
-                      [0.6, 0.001, 0.39, 0.005, 0.004]])     # the network: A, a symbol the user never recorded
+    proba = np.array([[0.05, 0.3, 0.6, 0.04, 0.01],      # the network leans to L
+                      [0.05, 0.3, 0.6, 0.04, 0.01],
+                      [0.6, 0.001, 0.39, 0.005, 0.004]])  # the network: A, a symbol the user never recorded
     inf = np.inf
     dist = np.array([[inf, 0.8 * scale, 1.2 * scale, 1.5 * scale, inf],   # among the user's own, nearest J
                      [inf, 3.0 * scale, 3.5 * scale, 4.0 * scale, inf],   # far from all of them
@@ -217,5 +218,6 @@ def test_the_users_recordings_decide_among_their_symbols_only_near_their_gesture
     out, near = model._exemplar_mix(proba, dist)
     np.testing.assert_allclose(out.sum(axis=1), 1.0)
     assert classes[int(np.argmax(out[0]))] == "J" and near[0] > 0.99
+    np.testing.assert_allclose(out[0, [0, 4]], proba[0, [0, 4]])   # the symbols not recorded keep theirs
     np.testing.assert_allclose(out[1:], proba[1:], atol=1e-4)        # far: unchanged
     assert near[1] < 1e-4 and near[2] < 1e-4
