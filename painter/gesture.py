@@ -200,7 +200,7 @@ class GestureModel:
 
     # How the user's own recordings (exemplars) change the network's answer. Chosen on the shared recordings
     # (one-shot, three-shot and one-letter-recorded-once splits, three training seeds) together with simulated
-    # users and non-gestures, which must not change: see the README's gesture section.
+    # users and non-gestures, which must not get worse: see the README's gesture section.
     #: a gesture is among the user's own when its nearest recording of theirs is closer than NEAR x the scale
     #: (half the median distance from one of their recordings to the nearest of another symbol)
     NEAR = 1.75

@@ -1,8 +1,10 @@
 """Glove formats, the glove simulator, and the live sources (a pseudo-terminal as serial port, real UDP)."""
+import json
 import os
 import socket
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -215,3 +217,41 @@ def test_replay_folder_and_stream(recordings_dir, streams_dir):
     assert time.monotonic() - start > 0.8  # J_1 lasts about 1 s at the recorded rate
     with pytest.raises(InputError):
         open_glove("bluetooth:xx")
+
+
+def test_record_a_users_gestures_from_a_udp_glove_without_overwriting(tmp_path, udp_port, capsys):
+    """`gesture record`: each prompted symbol takes the glove's next gesture (flex-cut, over a real UDP socket)
+    and is saved in the paper's format after the numbers already in the folder; a glove that goes silent
+    before the last symbol leaves what was recorded and says what is missing (exit 1)."""
+    from reader.cli import main
+
+    rng = np.random.default_rng(12)
+    user = random_user(rng)
+    recs = [simulate_gesture(s, user, rng) for s in "SO"]
+    lines = [ln for r in recs for ln in _lines_for(r, flex=True)] + ["garbled,line"]
+    out = tmp_path / "me"
+    out.mkdir()
+    (out / "s_1.csv").write_text("1,2,3\n")  # an earlier session's S, whatever its case
+
+    def sender():
+        time.sleep(0.3)
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+            for k in range(0, len(lines), 5):
+                s.sendto("\n".join(lines[k:k + 5]).encode(), ("127.0.0.1", udp_port))
+                time.sleep(0.002)
+
+    t = threading.Thread(target=sender)
+    t.start()
+    rc = main(["gesture", "record", "--glove", f"udp:127.0.0.1:{udp_port}", "--letters", "SOS", "--out", str(out),
+               "--idle-timeout", "1.5", "--json"])
+    t.join()
+    stdout, stderr = capsys.readouterr()
+    summary = json.loads(stdout.strip().splitlines()[-1])
+    assert rc == 1 and summary["missing"] == ["S"] and summary["garbled_lines"] == 1
+    assert [Path(p).name for p in summary["recorded"]] == ["S_2.csv", "O_1.csv"]
+    assert (out / "s_1.csv").read_text() == "1,2,3\n"
+    for rec, path in zip(recs, summary["recorded"]):
+        back = load_recording(path)
+        assert back.label == rec.label and len(back) == len(rec)
+        np.testing.assert_allclose(back.accel, rec.accel, atol=1 / 16384)
+    assert "draw S (3 of 3)" in stderr and stderr.strip().splitlines()[-1].endswith("1 of 3 not recorded (S)")

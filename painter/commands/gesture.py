@@ -70,6 +70,21 @@ def register(sub) -> None:
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_eval)
 
+    p = gs.add_parser("record", help="record your own gestures from a live glove, in the paper's file format")
+    p.add_argument("--glove", required=True, metavar="SOURCE",
+                   help="serial:/dev/ttyUSB0[?baud=115200], udp:127.0.0.1:5005 or replay:PATH (a replayed "
+                        "folder comes in name order, whatever is prompted)")
+    p.add_argument("--letters", required=True, help="the symbols to draw, in this order (e.g. SKOLJ, or ALL)")
+    p.add_argument("--times", type=int, default=1, help="recordings of every symbol (default 1)")
+    p.add_argument("--out", required=True, type=Path, help="folder for <letter>_<n>.csv (numbers never reused)")
+    p.add_argument("--units", default="raw", choices=["raw", "g"], help="the glove's line protocol units")
+    p.add_argument("--flex-threshold", type=float, default=None,
+                   help="flex reading that means 'hand clasped' (default: the segmenter's)")
+    p.add_argument("--idle-timeout", type=float, default=60.0,
+                   help="give up when the glove is silent this many seconds (default 60)")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_record)
+
     p = gs.add_parser("classify", help="print one label per recording file ('-' when rejected)")
     p.add_argument("--model", type=Path, default=None, help="model (default: the shipped one)")
     p.add_argument("files", nargs="+", type=Path)
@@ -230,6 +245,48 @@ def cmd_eval(args) -> int:
     res = evaluate(model, load_folder(args.data))
     emit_json(res) if args.json else info(f"accuracy {res['accuracy']:.3f} on {res['n']} gestures, "
                                           f"{res['rejected']} rejected")
+    return 0
+
+
+def _next_number(folder: Path, letter: str) -> int:
+    """The first recording number of `letter` after every one already in `folder` (case-insensitive)."""
+    import re
+
+    used = [int(m.group(1)) for f in folder.glob("*.csv")
+            if (m := re.fullmatch(rf"{re.escape(letter)}_(\d+)\.csv", f.name, re.IGNORECASE))]
+    return max(used, default=0) + 1
+
+
+def cmd_record(args) -> int:
+    """Prompt for each symbol in turn and save the glove's next gesture as <letter>_<n>.csv."""
+    from ..glove import write_recording
+    from ..glovesource import open_glove
+
+    _positive("--times", args.times)
+    symbols = _letters(args.letters)
+    todo = [s for s in symbols for _ in range(args.times)]
+    saved = []
+    with open_glove(args.glove, units=args.units, flex_threshold=args.flex_threshold,
+                    idle_timeout_s=args.idle_timeout) as glove:
+        args.out.mkdir(parents=True, exist_ok=True)  # only once the glove is open: a bad source changes nothing
+        gestures = iter(glove.gestures())
+        for k, sym in enumerate(todo):
+            info(f"draw {sym} ({k + 1} of {len(todo)}): clasp, draw, release")
+            rec = next(gestures, None)
+            if rec is None:
+                break
+            path = args.out / f"{sym}_{_next_number(args.out, sym)}.csv"
+            write_recording(path, rec)
+            saved.append(str(path))
+            info(f"  saved {path} ({len(rec)} samples, {len(rec) / rec.rate_hz:.2f} s)")
+        stats = dict(glove.stats)
+    missing = todo[len(saved):]
+    if args.json:
+        emit_json({"recorded": saved, "missing": missing, "garbled_lines": stats.get("garbled", 0)})
+    if missing:
+        print(f"dronelight gesture record: the glove went silent; {len(missing)} of {len(todo)} not recorded "
+              f"({''.join(missing)})", file=sys.stderr)
+        return 1
     return 0
 
 
