@@ -70,11 +70,22 @@ class Reader:
         self.card = card or {}
         self.aspect_gamma = float(aspect_gamma)  # the crop normalisation it was trained with (locate.crop)
 
+    #: the `none` class's probability is weighed this much more before the decision (then renormalised): a
+    #: crop must look ten times more like a symbol than like clutter to be read as one. A lone straight
+    #: headlight streak is otherwise read as I now and then. Bench (`tools/bench_reader.py`, 1000 clutter-only
+    #: composites, 1520 held-out symbols): weight 1 reads 1.3 % of the clutter as a symbol and 0.784 of the
+    #: held-out symbols; weight 10 reads 0.3 % and 0.772.
+    NONE_PRIOR = 10.0
+
     @torch.no_grad()
     def classify(self, crops: np.ndarray) -> np.ndarray:
-        """Class probabilities (B, C) for crops (B, 64, 64) in 0..1."""
+        """Class probabilities (B, C) for crops (B, 64, 64) in 0..1, with the `none` prior (`NONE_PRIOR`)."""
         x = torch.from_numpy(np.ascontiguousarray(crops, dtype=np.float32)).unsqueeze(1)
-        return torch.softmax(self.net(x), dim=1).numpy()
+        p = torch.softmax(self.net(x), dim=1).numpy()
+        if NONE in self.classes and self.NONE_PRIOR != 1.0:
+            p[:, self.classes.index(NONE)] *= self.NONE_PRIOR
+            p /= p.sum(axis=1, keepdims=True)
+        return p
 
     def read(self, img: np.ndarray, k: int = 3) -> Reading:
         """Locate the trail in a composite and read it; `none` (bbox None) when nothing is painted."""

@@ -81,3 +81,25 @@ def test_read_cli_lists_one_object_per_image(tmp_path):
     bad = subprocess.run([sys.executable, "-m", "reader.cli", "read", str(tmp_path / "missing.png")],
                          capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and "missing.png" in bad.stderr
+
+
+def test_a_crop_must_look_ten_times_more_like_a_symbol_than_like_clutter():
+    """`Reader.classify` weighs `none` by NONE_PRIOR before the decision: a symbol at 0.6 against clutter at 0.1
+    is clutter, a symbol at 0.95 against 0.05 stays a symbol; the probabilities still sum to 1."""
+    class Fixed(torch.nn.Module):
+        def __init__(self, rows):
+            super().__init__()
+            self.logits = torch.log(torch.tensor(rows, dtype=torch.float32))
+
+        def forward(self, x):
+            return self.logits[: x.shape[0]]
+
+    i, n = CLASSES.index("I"), CLASSES.index(NONE)
+    rows = np.full((2, len(CLASSES)), 1e-6)
+    rows[0, i], rows[0, n] = 0.6, 0.1
+    rows[1, i], rows[1, n] = 0.95, 0.05
+    rows /= rows.sum(axis=1, keepdims=True)
+    p = Reader(Fixed(rows)).classify(np.zeros((2, 64, 64), np.float32))
+    np.testing.assert_allclose(p.sum(axis=1), 1.0, rtol=1e-5)
+    assert p[0].argmax() == n and p[1].argmax() == i
+    assert Reader.NONE_PRIOR == 10.0
