@@ -97,6 +97,12 @@ def label_from_name(path) -> str | None:
     return name.lower() if name.lower() in ("heart", "arrow") else name.upper()  # the signs keep their names
 
 
+def recording_number(path) -> int | None:
+    """`s_3.csv` -> 3: the recording's number in the paper's naming, None for another name."""
+    m = _NAME.match(Path(path).stem)
+    return int(m.group(2)) if m else None
+
+
 def parse_recording_csv(text: str, source: str = "recording") -> np.ndarray:
     """Parse the paper's recording CSV (headerless, 3 integer columns of raw counts) into (N,3) g."""
     rows = []

@@ -14,7 +14,6 @@ letters; milliseconds per gesture. Timings on a shared machine are inflated.
 """
 import argparse
 import json
-import re
 import sys
 import time
 from pathlib import Path
@@ -27,7 +26,7 @@ sys.path.insert(0, str(ROOT))
 from painter import glyphs as G  # noqa: E402
 from painter.gesture import (REJECT, default_model, evaluate, feature_matrix, paper_protocol,  # noqa: E402
                              train_strong)
-from painter.glove import load_folder  # noqa: E402
+from painter.glove import load_folder, recording_number  # noqa: E402
 from painter.glovesim import synthetic_dataset, synthetic_non_gestures  # noqa: E402
 
 REAL = ROOT.parent / "shared" / "data" / "dronelight-glove" / "recordings"
@@ -36,8 +35,7 @@ TARGETS = {"paper protocol": 0.98, "sim-to-real SKOLJ": 0.90, "one-shot + sim": 
 
 
 def _number(rec) -> int:
-    m = re.search(r"_(\d+)\.csv$", rec.source)
-    return int(m.group(1)) if m else 0
+    return recording_number(rec.source) or 0
 
 
 def one_nn(train, test) -> float:

@@ -248,13 +248,11 @@ def cmd_eval(args) -> int:
     return 0
 
 
-def _next_number(folder: Path, letter: str) -> int:
-    """The first recording number of `letter` after every one already in `folder` (case-insensitive)."""
-    import re
+def _next_number(folder: Path, symbol: str) -> int:
+    """The first recording number of `symbol` after every one already in `folder` (`s_3.csv` is an S)."""
+    from ..glove import label_from_name, recording_number
 
-    used = [int(m.group(1)) for f in folder.glob("*.csv")
-            if (m := re.fullmatch(rf"{re.escape(letter)}_(\d+)\.csv", f.name, re.IGNORECASE))]
-    return max(used, default=0) + 1
+    return max((recording_number(f) for f in folder.glob("*.csv") if label_from_name(f) == symbol), default=0) + 1
 
 
 def cmd_record(args) -> int:
