@@ -82,7 +82,7 @@ class Reader:
         """Class probabilities (B, C) for crops (B, 64, 64) in 0..1, with the `none` prior (`NONE_PRIOR`)."""
         x = torch.from_numpy(np.ascontiguousarray(crops, dtype=np.float32)).unsqueeze(1)
         p = torch.softmax(self.net(x), dim=1).numpy()
-        if NONE in self.classes and self.NONE_PRIOR != 1.0:
+        if NONE in self.classes:
             p[:, self.classes.index(NONE)] *= self.NONE_PRIOR
             p /= p.sum(axis=1, keepdims=True)
         return p
