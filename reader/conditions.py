@@ -5,9 +5,7 @@ A conditions file is JSON; every field is optional and falls back to the default
 """
 from __future__ import annotations
 
-import json
-from dataclasses import asdict, dataclass, field
-from pathlib import Path
+from dataclasses import asdict, dataclass
 
 import numpy as np
 

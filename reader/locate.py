@@ -2,13 +2,16 @@
 
 The trail is bright, thick with glow and connected; clutter is stars and hot pixels (isolated points),
 street lights and beacon flashes (small compact blobs) and straight streaks (a beacon or headlights
-crossing the frame). We subtract a smooth background, join nearby pieces of light (a dashed or broken
-trail), drop points, compact far blobs and long straight streaks, and crop what is left with a margin.
+crossing the frame). We subtract a smooth background, cut each piece of light at a fraction of its own
+peak (a faint trail beside a bright lamp survives), join nearby pieces (a dashed or broken trail), drop
+points, compact far blobs and long straight streaks, take the heaviest piece (a round lamp and a straight
+line weigh less than a trail) with the curved pieces near it, and crop that with a margin.
 """
 from __future__ import annotations
 
 import cv2
 import numpy as np
+from scipy import ndimage
 
 INPUT_SIZE = 64
 MARGIN = 0.12
@@ -17,6 +20,9 @@ SMOOTH_SIGMA = 1.5  # px, the blur before thresholding
 NOISE_K = 6.0  # the threshold is at least this many noise spreads above the median
 STREAK_MIN_FRAC = 0.5  # a straight line this long (of the frame's side) that reaches an edge is a passing light
 PEAK_FRACTION = 0.25  # ... and this fraction of the brightest light (a trail's faint parts are kept)
+SEED_K = 2.0  # ... a piece of light must somewhere be this many times brighter than the haze threshold
+BLOB_FILL = 0.6  # a piece of light that fills this much of its box, and is about as wide as tall, is a lamp
+BLOB_WEIGHT, STRAIGHT_WEIGHT = 0.25, 0.35  # how much a lamp's, a straight line's light counts for the seed
 
 
 def foreground(img: np.ndarray) -> np.ndarray:
@@ -60,19 +66,32 @@ def _erase_streaks(mask: np.ndarray) -> None:
         cv2.line(mask, (int(x1), int(y1)), (int(x2), int(y2)), 0, thickness=int(2 * half + 3))
 
 
-def locate(img: np.ndarray, threshold: float | None = None, fg: np.ndarray | None = None
-           ) -> tuple[int, int, int, int] | None:
-    """Bounding box [x, y, w, h] of the painted trail, or None when nothing is painted."""
-    fg = foreground(img) if fg is None else fg
+def _adaptive_mask(sm: np.ndarray) -> np.ndarray:
+    """Light above the haze, each connected piece cut at a fraction of its own peak: a faint trail is kept
+    beside a bright lamp or streak, and a bright trail's glow does not join its strokes."""
+    sub = sm[::2, ::2]
+    med = float(np.median(sub))
+    sigma = 1.4826 * float(np.median(np.abs(sub - med)))  # the haze's spread, robust to the trail
+    floor = min(max(0.03, med + NOISE_K * sigma), 0.25)
+    low = (sm > floor).astype(np.uint8)
+    n, labels = cv2.connectedComponents(low, connectivity=8)
+    if n <= 1:
+        return low
+    peak = np.asarray(ndimage.maximum(sm, labels, np.arange(n)), np.float32)
+    cut = np.maximum(floor, np.minimum(PEAK_FRACTION * peak, 0.25))
+    cut[peak < SEED_K * floor] = np.inf  # a piece that never stands clearly above the haze is haze
+    cut[0] = np.inf
+    return (sm > cut[labels]).astype(np.uint8)
+
+
+def _pieces(fg: np.ndarray, threshold: float | None = None) -> list[tuple]:
+    """The pieces of light that may be the trail: (x, y, w, h, lit, straight, weight), heaviest first.
+
+    Stars and specks are dropped, and straight lines that crossed the frame; a lamp (a filled round blob)
+    and a straight line keep only part of their weight for the choice of the symbol's first piece."""
     # thresholded after a light blur: a thin faint trail survives it, the noise haze averages out
     sm = cv2.GaussianBlur(fg, (0, 0), SMOOTH_SIGMA)
-    if threshold is None:
-        sub = sm[::2, ::2]
-        med = float(np.median(sub))
-        sigma = 1.4826 * float(np.median(np.abs(sub - med)))  # the haze's spread, robust to the trail
-        floor = max(0.03, med + NOISE_K * sigma)
-        threshold = float(np.clip(PEAK_FRACTION * np.percentile(sub, 99.9), min(floor, 0.25), 0.25))
-    mask = (sm > threshold).astype(np.uint8)
+    mask = _adaptive_mask(sm) if threshold is None else (sm > threshold).astype(np.uint8)
     mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, np.ones((2, 2), np.uint8))
     _erase_streaks(mask)
     joined = cv2.dilate(mask, np.ones((5, 5), np.uint8))  # a dashed or broken trail is one piece
@@ -88,19 +107,23 @@ def locate(img: np.ndarray, threshold: float | None = None, fg: np.ndarray | Non
         straight, length = _straightness(mask[y:y + h, x:x + w] & (labels[y:y + h, x:x + w] == k))
         if straight and (border or length > 0.7 * max(H, W)):  # a light that crossed the frame
             continue
-        keep.append((x, y, w, h, lit, straight))
-    if not keep:
-        return None
-    # the symbol is the largest component (a curved one before a straight line, which may be a passing
-    # light) and the non-compact pieces close to it (a broken trail)
-    keep.sort(key=lambda r: (r[5], -r[4]))
+        blob = lit > BLOB_FILL * w * h and max(w, h) < 2 * min(w, h)  # a lamp or flash: filled and round
+        weight = lit * (BLOB_WEIGHT if blob else STRAIGHT_WEIGHT if straight else 1.0)
+        keep.append((int(x), int(y), int(w), int(h), lit, straight, weight))
+    keep.sort(key=lambda r: -r[6])
+    return keep
+
+
+def _grow(keep: list[tuple], shape) -> tuple[int, int, int, int]:
+    """The box of the heaviest piece grown by the pieces that overlap it and the non-compact curved ones close to
+    it (a broken trail; a straight piece nearby may be a passing light)."""
     x, y, w, h = keep[0][:4]
     box = [x, y, x + w, y + h]
     size = max(w, h)
     changed = True
     while changed:
         changed = False
-        for (a, b, c, d, _, straight) in keep:
+        for (a, b, c, d, _, straight, _) in keep:
             inside = a >= box[0] and b >= box[1] and a + c <= box[2] and b + d <= box[3]
             if inside:
                 continue
@@ -113,9 +136,18 @@ def locate(img: np.ndarray, threshold: float | None = None, fg: np.ndarray | Non
                 size = max(box[2] - box[0], box[3] - box[1])
                 changed = True
     # the dilation grew every piece by 2 px
+    H, W = shape
     x0, y0 = max(0, box[0] + 2), max(0, box[1] + 2)
     x1, y1 = min(W, box[2] - 2), min(H, box[3] - 2)
     return int(x0), int(y0), int(max(1, x1 - x0)), int(max(1, y1 - y0))
+
+
+def locate(img: np.ndarray, threshold: float | None = None, fg: np.ndarray | None = None
+           ) -> tuple[int, int, int, int] | None:
+    """Bounding box [x, y, w, h] of the painted trail, or None when nothing is painted."""
+    fg = foreground(img) if fg is None else fg
+    keep = _pieces(fg, threshold)
+    return _grow(keep, fg.shape) if keep else None
 
 
 def crop(img: np.ndarray, bbox, size: int = INPUT_SIZE, fg: np.ndarray | None = None,

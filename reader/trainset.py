@@ -158,7 +158,17 @@ def render_composite(name: str | None, rng, cond=TRAIN, with_box: bool = False):
     """A float32 (H, W) long exposure (0..1) of symbol `name` (None = clutter only) seen by a random camera;
     with `with_box`, also the trail's true [x, y, w, h] (None for clutter only).
 
-    Only a window around the symbol is rendered (its pixel scale is the real one)."""
+    Only a window around the symbol is rendered (its pixel scale is the real one). A camera that sees none
+    of the symbol (all of it behind the lens's valid radius) is drawn again."""
+    while True:
+        out = _render_once(name, rng, cond)
+        if out is not None:
+            img, box = out
+            return (img, box) if with_box else img
+
+
+def _render_once(name: str | None, rng, cond):
+    """`render_composite` through one random camera: (image, box), or None if the camera saw none of it."""
     cam, char_px = random_camera(rng, cond)
     side = int(min(max(char_px * rng.uniform(1.6, 2.6), 64), 900))
     zoom = min(1.0, MAX_SIDE / side)  # big symbols are drawn at a reduced scale: the crop shrinks them anyway
@@ -173,6 +183,8 @@ def render_composite(name: str | None, rng, cond=TRAIN, with_box: bool = False):
             p3 = _wobble(_densify(p3, 0.01), rng, wob, n_ctrl=max(2, len(s) // 4))
             uv, front = cam.project(p3)
             pieces.extend(_pieces(uv[front], rng))
+        if not any(len(p) for p in pieces):
+            return None
         allp = np.vstack([p for p in pieces if len(p)])
         c = (allp.min(axis=0) + allp.max(axis=0)) / 2
         off = rng.uniform(-0.08, 0.08, 2) * side
@@ -192,8 +204,7 @@ def render_composite(name: str | None, rng, cond=TRAIN, with_box: bool = False):
     img = img + haze
     if rng.random() < 0.5:  # codec and focus blur
         img = cv2.GaussianBlur(img, (0, 0), rng.uniform(0.4, 1.5))
-    img = np.clip(img, 0, 1)
-    return (img, box) if with_box else img
+    return np.clip(img, 0, 1), box
 
 
 def _iou(a, b) -> float:

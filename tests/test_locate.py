@@ -103,3 +103,34 @@ def test_a_faint_thin_trail_in_haze_is_found():
     x, y, w, h = box
     lo, hi = pts.min(axis=0), pts.max(axis=0)
     assert x <= lo[0] + 4 and x + w >= hi[0] - 4 and y <= lo[1] + 6 and y + h >= hi[1] - 6
+
+
+def test_a_faint_trail_is_found_beside_a_bright_street_lamp():
+    img = _sky()
+    t = np.linspace(0, 2 * np.pi, 80)
+    pts = np.column_stack([200 + 40 * np.sin(t), 100 + 120 * t / (2 * np.pi)]).astype(np.int32)
+    cv2.polylines(img, [pts.reshape(-1, 1, 2)], False, (60, 60, 60), 2, cv2.LINE_AA)  # a faint S
+    cv2.circle(img, (520, 250), 11, (255, 255, 255), -1, cv2.LINE_AA)  # the brightest thing: a lamp
+    box = L.locate(img)
+    assert box is not None
+    x, y, w, h = box
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    assert x <= lo[0] + 4 and x + w >= hi[0] - 4 and y <= lo[1] + 6 and y + h >= hi[1] - 6
+    assert x + w < 400  # the lamp is not the symbol, nor taken in
+
+
+def test_a_straight_letter_wins_over_a_small_lamp():
+    img = _sky()
+    cv2.line(img, (320, 100), (320, 240), (200, 200, 200), 3, cv2.LINE_AA)  # the letter I
+    cv2.circle(img, (120, 60), 6, (255, 255, 255), -1, cv2.LINE_AA)  # a street light, brighter
+    x, y, w, h = L.locate(img)
+    assert abs(y - 100) <= 4 and abs(y + h - 240) <= 4 and abs(x - 320) <= 6
+
+
+def test_a_camera_that_sees_none_of_the_symbol_is_drawn_again():
+    """Held-out cameras (wide, strongly distorted lenses) can put the whole symbol beyond the lens model's
+    valid radius; rendering then crashed on an empty trail. Seed 9794's first camera is such a one."""
+    assert TS._render_once("A", np.random.default_rng(9794), TS.HELD_OUT) is None
+    img, box = TS.render_composite("A", np.random.default_rng(9794), TS.HELD_OUT, with_box=True)
+    x, y, w, h = box
+    assert w > 10 and h > 10 and img[y:y + h, x:x + w].max() > 0.5  # the symbol, seen by the next camera
