@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
-from scipy import ndimage
 
 INPUT_SIZE = 64
 MARGIN = 0.12
@@ -23,6 +22,7 @@ PEAK_FRACTION = 0.25  # ... and this fraction of the brightest light (a trail's 
 SEED_K = 2.0  # ... a piece of light must somewhere be this many times brighter than the haze threshold
 BLOB_FILL = 0.6  # a piece of light that fills this much of its box, and is about as wide as tall, is a lamp
 BLOB_WEIGHT, STRAIGHT_WEIGHT = 0.25, 0.35  # how much a lamp's, a straight line's light counts for the seed
+JOIN_PEAK = 0.35  # a piece near the symbol joins it only if at least this fraction of its brightness
 
 
 def foreground(img: np.ndarray) -> np.ndarray:
@@ -77,7 +77,9 @@ def _adaptive_mask(sm: np.ndarray) -> np.ndarray:
     n, labels = cv2.connectedComponents(low, connectivity=8)
     if n <= 1:
         return low
-    peak = np.asarray(ndimage.maximum(sm, labels, np.arange(n)), np.float32)
+    lit = low > 0
+    peak = np.zeros(n, np.float32)
+    np.maximum.at(peak, labels[lit], sm[lit])  # each piece's brightest point
     cut = np.maximum(floor, np.minimum(PEAK_FRACTION * peak, 0.25))
     cut[peak < SEED_K * floor] = np.inf  # a piece that never stands clearly above the haze is haze
     cut[0] = np.inf
@@ -85,7 +87,8 @@ def _adaptive_mask(sm: np.ndarray) -> np.ndarray:
 
 
 def _pieces(fg: np.ndarray, threshold: float | None = None) -> list[tuple]:
-    """The pieces of light that may be the trail: (x, y, w, h, lit, straight, weight), heaviest first.
+    """The pieces of light that may be the trail: (x, y, w, h, lit, straight, lamp, peak, weight), heaviest
+    first.
 
     Stars and specks are dropped, and straight lines that crossed the frame; a lamp (a filled round blob)
     and a straight line keep only part of their weight for the choice of the symbol's first piece."""
@@ -100,30 +103,35 @@ def _pieces(fg: np.ndarray, threshold: float | None = None) -> list[tuple]:
     keep = []
     for k in range(1, n):
         x, y, w, h, area = stats[k]
-        lit = int(np.count_nonzero(mask[y:y + h, x:x + w] & (labels[y:y + h, x:x + w] == k)))
+        piece = mask[y:y + h, x:x + w] & (labels[y:y + h, x:x + w] == k)
+        lit = int(np.count_nonzero(piece))
         if lit < 20 or max(w, h) < 14:  # stars, hot pixels, specks
             continue
         border = x <= 1 or y <= 1 or x + w >= W - 1 or y + h >= H - 1
-        straight, length = _straightness(mask[y:y + h, x:x + w] & (labels[y:y + h, x:x + w] == k))
+        straight, length = _straightness(piece)
         if straight and (border or length > 0.7 * max(H, W)):  # a light that crossed the frame
             continue
-        blob = lit > BLOB_FILL * w * h and max(w, h) < 2 * min(w, h)  # a lamp or flash: filled and round
-        weight = lit * (BLOB_WEIGHT if blob else STRAIGHT_WEIGHT if straight else 1.0)
-        keep.append((int(x), int(y), int(w), int(h), lit, straight, weight))
-    keep.sort(key=lambda r: -r[6])
+        # a lamp or flash: round and filled (the box less the 2 px the dilation added on every side)
+        lamp = lit > BLOB_FILL * max(1, w - 4) * max(1, h - 4) and max(w, h) < 2 * min(w, h)
+        weight = lit * (BLOB_WEIGHT if lamp else STRAIGHT_WEIGHT if straight else 1.0)
+        peak = float(sm[y:y + h, x:x + w][piece > 0].max())
+        keep.append((int(x), int(y), int(w), int(h), lit, straight, lamp, peak, weight))
+    keep.sort(key=lambda r: -r[8])
     return keep
 
 
 def _grow(keep: list[tuple], shape) -> tuple[int, int, int, int]:
-    """The box of the heaviest piece grown by the pieces that overlap it and the non-compact curved ones close to
-    it (a broken trail; a straight piece nearby may be a passing light)."""
+    """The box of the heaviest piece grown by the pieces that overlap it and the curved ones close to it that
+    are neither small nor lamps nor much fainter (a broken trail; a straight piece nearby may be a passing
+    light, a faint one a distractor's glow)."""
     x, y, w, h = keep[0][:4]
+    seed_peak = keep[0][7]
     box = [x, y, x + w, y + h]
     size = max(w, h)
     changed = True
     while changed:
         changed = False
-        for (a, b, c, d, _, straight, _) in keep:
+        for (a, b, c, d, _, straight, lamp, peak, _) in keep:
             inside = a >= box[0] and b >= box[1] and a + c <= box[2] and b + d <= box[3]
             if inside:
                 continue
@@ -131,7 +139,8 @@ def _grow(keep: list[tuple], shape) -> tuple[int, int, int, int]:
             near = (a < box[2] + 0.5 * size and a + c > box[0] - 0.5 * size
                     and b < box[3] + 0.5 * size and b + d > box[1] - 0.5 * size)
             compact = max(c, d) < 0.3 * size
-            if overlap or (near and not compact and not straight):
+            alike = not (compact or straight or lamp) and peak >= JOIN_PEAK * seed_peak
+            if overlap or (near and alike):
                 box = [min(box[0], a), min(box[1], b), max(box[2], a + c), max(box[3], b + d)]
                 size = max(box[2] - box[0], box[3] - box[1])
                 changed = True

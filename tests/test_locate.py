@@ -134,3 +134,17 @@ def test_a_camera_that_sees_none_of_the_symbol_is_drawn_again():
     img, box = TS.render_composite("A", np.random.default_rng(9794), TS.HELD_OUT, with_box=True)
     x, y, w, h = box
     assert w > 10 and h > 10 and img[y:y + h, x:x + w].max() > 0.5  # the symbol, seen by the next camera
+
+
+def test_a_faint_lamp_beside_the_symbol_is_not_taken_in():
+    """Trial 70 of `evaluate --conditions hard.json`: a dim street light just below a painted 6 joined its box
+    and the 6 was read as nothing. Only pieces about as bright as the symbol join it."""
+    img = _sky()
+    pts = _paint_s(img, x0=300, y0=120, size=60)
+    lamp = np.zeros_like(img)
+    cv2.circle(lamp, (358, 204), 9, (70, 70, 70), -1, cv2.LINE_AA)
+    img = np.maximum(img, cv2.GaussianBlur(lamp, (0, 0), 3))  # a soft dim glow, 26 px across
+    x, y, w, h = L.locate(img)
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    assert x <= lo[0] + 3 and y <= lo[1] + 3 and x + w >= hi[0] - 3 and y + h >= hi[1] - 3
+    assert y + h < 190  # the lamp's glow (from y 192 down) is left out
