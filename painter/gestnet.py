@@ -98,6 +98,23 @@ class GestureNet(nn.Module):
         return self.head(self.dropout(torch.cat([h.mean(dim=2), h.amax(dim=2)], dim=1)))
 
 
+class GestureEnsemble(nn.Module):
+    """GestureNets trained apart (other seeds, other simulated users), their probabilities averaged: the
+    members' mistakes are partly their own. `forward` returns the log of the mean probability, so a softmax
+    of it is the ensemble's probability, as for one net."""
+
+    def __init__(self, members):
+        super().__init__()
+        if len({m.canonical for m in members}) != 1:
+            raise ValueError("ensemble members must see the same input (canonical)")
+        self.members = nn.ModuleList(members)
+        self.canonical = members[0].canonical
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        p = torch.stack([torch.softmax(m(x), dim=1) for m in self.members]).mean(dim=0)
+        return p.clamp_min(1e-12).log()
+
+
 def _random_rotations(b: int, max_deg: float, gen: torch.Generator) -> torch.Tensor:
     axis = torch.randn(b, 3, generator=gen)
     axis = axis / axis.norm(dim=1, keepdim=True)

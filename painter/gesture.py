@@ -328,7 +328,12 @@ def _load_strong(path: Path) -> GestureModel:
         raise InputError(f"{path}: not a gesture model (skops or safetensors): {e.__class__.__name__}") from None
     try:
         classes = card["classes"]
-        net = gestnet.GestureNet(len(classes), int(card.get("width", 64)), bool(card.get("canonical", False)))
+        canonical = bool(card.get("canonical", False))
+        if card.get("ensemble"):
+            net = gestnet.GestureEnsemble([gestnet.GestureNet(len(classes), int(m.get("width") or 64), canonical)
+                                           for m in card["ensemble"]])
+        else:
+            net = gestnet.GestureNet(len(classes), int(card.get("width", 64)), canonical)
         seqs = state.pop("exemplar_sequences", None)
         state.pop("exemplar_features", None)  # paper-feature exemplars of models before 2026-12-14: not used
         net.load_state_dict(state)
@@ -402,26 +407,71 @@ def train_strong(recs, seed: int = 0, negatives=(), epochs: int = 20, width: int
     net = gestnet.fit(raw[tr], dur[tr], yi[tr], len(classes), w[tr], epochs=epochs, width=width, seed=seed,
                       progress=progress, canonical=canonical)
     cal = calibration or [X[i] for i in np.flatnonzero(val)]
-    cal_y = np.array([REJECT if r.label is None else r.label for r in calibration]) if calibration else y[val]
-    threshold, val_acc, stats = 0.0, None, {}
-    if len(cal):
-        proba = gestnet.predict_proba(net, cal)
-        threshold = _calibrate(proba, classes, cal_y, frr)
-        sym = np.array([c != REJECT for c in classes])
-        rejected = proba[:, sym].max(axis=1) < threshold
-        letters = cal_y != REJECT
-        pred = np.array(classes)[np.flatnonzero(sym)[proba[:, sym].argmax(axis=1)]]
-        val_acc = round(float(np.mean((pred == cal_y)[letters] & ~rejected[letters])), 4)
-        stats = {"calibration_false_rejection": round(float(rejected[letters].mean()), 4)}
-        if (~letters).any():
-            stats["calibration_non_gestures_rejected"] = round(float(rejected[~letters].mean()), 4)
-    card = dict(card or {}, model="strong", width=width, epochs=epochs, canonical=canonical, n_train=int(tr.sum()),
-                n_negatives=len(negatives), n_real=int(real.sum()), real_weight=real_weight,
-                val_accuracy=val_acc, n_calibration=len(cal), **stats,
+    cal_y = _labels(calibration) if calibration else y[val]
+    threshold, stats = _calibrated(net, classes, cal, cal_y, frr)
+    card = dict(card or {}, model="strong", seed=seed, width=width, epochs=epochs, canonical=canonical,
+                n_train=int(tr.sum()), n_negatives=len(negatives), n_real=int(real.sum()), real_weight=real_weight,
+                **stats,
                 calibration=(f"{'users left out of training' if calibration else '10% held out'}, "
                              f"false rejection {frr}"))
     model = GestureModel(net, classes, threshold, card, "strong")
     model.exemplars = _exemplars([r for r, is_real in zip(X, real) if is_real and r.label != REJECT])
+    return model
+
+
+def _labels(recs) -> np.ndarray:
+    """Labels of recordings, REJECT for a non-gesture (label None)."""
+    return np.array([REJECT if r.label is None else r.label for r in recs])
+
+
+def _calibrated(net, classes: list[str], cal, cal_y: np.ndarray, frr: float) -> tuple[float, dict]:
+    """The rejection threshold of a strong net on calibration gestures `cal` (false rejection `frr`), and
+    what it does there: accuracy (a rejection counts as wrong), false rejections, non-gestures rejected."""
+    from . import gestnet
+
+    stats = {"val_accuracy": None, "n_calibration": len(cal)}
+    if not len(cal):
+        return 0.0, stats
+    proba = gestnet.predict_proba(net, cal)
+    threshold = _calibrate(proba, classes, cal_y, frr)
+    sym = np.array([c != REJECT for c in classes])
+    rejected = proba[:, sym].max(axis=1) < threshold
+    letters = cal_y != REJECT
+    pred = np.array(classes)[np.flatnonzero(sym)[proba[:, sym].argmax(axis=1)]]
+    stats["val_accuracy"] = round(float(np.mean((pred == cal_y)[letters] & ~rejected[letters])), 4)
+    stats["calibration_false_rejection"] = round(float(rejected[letters].mean()), 4)
+    if (~letters).any():
+        stats["calibration_non_gestures_rejected"] = round(float(rejected[~letters].mean()), 4)
+    return threshold, stats
+
+
+def ensemble(models: list[GestureModel], calibration, frr: float = 0.01, card: dict | None = None) -> GestureModel:
+    """One strong model of several trained apart (`gestnet.GestureEnsemble`: their probabilities averaged),
+    its rejection threshold calibrated again on `calibration` (gestures of users none of them was trained on;
+    label None = not a gesture). The members must know the same symbols; the first one's exemplars (the
+    user's own recordings) are kept."""
+    from . import gestnet
+
+    if len(models) < 2:
+        raise InputError("an ensemble needs at least two models")
+    for m in models:
+        if m.kind != "strong":
+            raise InputError("only strong models can be combined")
+        if m.classes != models[0].classes:
+            raise InputError("the models know different symbols; train them with the same --letters")
+    try:
+        net = gestnet.GestureEnsemble([m.estimator for m in models])
+    except ValueError as e:
+        raise InputError(str(e)) from None
+    net.eval()
+    calibration = list(calibration)
+    threshold, stats = _calibrated(net, models[0].classes, calibration, _labels(calibration), frr)
+    members = [{k: m.card.get(k) for k in ("command", "seed", "width", "epochs", "canonical", "data", "val_accuracy")}
+               for m in models]
+    card = dict(card or {}, model="strong", canonical=net.canonical, ensemble=members, **stats,
+                calibration=f"users left out of every member's training, false rejection {frr}")
+    model = GestureModel(net, models[0].classes, threshold, card, "strong")
+    model.exemplars = models[0].exemplars
     return model
 
 

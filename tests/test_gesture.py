@@ -77,6 +77,31 @@ def test_strong_model_trains_in_seconds_and_round_trips_without_pickle(small_set
     assert GestureModel.load(tmp_path / "g.json").classes == model.classes  # the card points at its model
 
 
+def test_an_ensemble_averages_its_members_and_is_calibrated_again(small_sets, tmp_path, capsys):
+    from reader.cli import main
+
+    train, test, neg = small_sets
+    a = train_strong(train, negatives=neg, epochs=8, width=16, seed=0)
+    b = train_strong(train, negatives=neg, epochs=8, width=16, seed=1)
+    pa, pb = a.save(tmp_path / "a.safetensors"), b.save(tmp_path / "b.safetensors")
+    rc = main(["gesture", "combine", str(pa), str(pb), "--out", str(tmp_path / "ab.safetensors"),
+               "--calibration-users", "3", "--json"])
+    summary = json.loads(capsys.readouterr().out)
+    assert rc == 0 and summary["members"] == 2
+    both = GestureModel.load(tmp_path / "ab.safetensors")
+    mean = (a.predict_proba(test) + b.predict_proba(test)) / 2
+    np.testing.assert_allclose(both.predict_proba(test), mean, rtol=1e-4, atol=1e-6)
+    assert [m["seed"] for m in both.card["ensemble"]] == [0, 1]
+    assert both.card["n_calibration"] == 3 * 3 + 40  # 3 users x 3 symbols, and the non-gestures
+    assert both.threshold == pytest.approx(summary["threshold"], abs=1e-4)
+    assert both.threshold not in (a.threshold, b.threshold)  # its own threshold, not a member's
+    other = train_strong(synthetic_dataset("SO", users=3, per_user=1, seed=3), epochs=1, width=16)
+    po = other.save(tmp_path / "o.safetensors")
+    rc = main(["gesture", "combine", str(pa), str(po), "--out", str(tmp_path / "x.safetensors")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "different symbols" in err and not (tmp_path / "x.safetensors").exists()
+
+
 def test_pickle_and_garbage_model_files_are_refused(tmp_path):
     (tmp_path / "m.pkl").write_bytes(pickle.dumps({"a": 1}))
     with pytest.raises(InputError, match="m.pkl"):

@@ -24,7 +24,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from painter import glyphs as G  # noqa: E402
-from painter.gesture import (REJECT, default_model, evaluate, feature_matrix, paper_protocol,  # noqa: E402
+from painter.gesture import (REJECT, GestureModel, default_model, evaluate, feature_matrix, paper_protocol,  # noqa: E402
                              train_strong)
 from painter.glove import load_folder, recording_number  # noqa: E402
 from painter.glovesim import synthetic_dataset, synthetic_non_gestures  # noqa: E402
@@ -116,44 +116,19 @@ def _mean_rows(runs: list[dict]) -> dict:
     return out
 
 
-def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--users", type=int, default=100, help="simulated users for training")
-    ap.add_argument("--epochs", type=int, default=15)
-    ap.add_argument("--repeats", type=int, default=3, help="seeds of the paper protocol")
-    ap.add_argument("--data", type=Path, default=REAL)
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--seeds", type=int, default=3, help="seeds of every row that trains on simulated users "
-                    "(the figure is their mean)")
-    ap.add_argument("--json", action="store_true")
-    args = ap.parse_args()
-    log = (lambda *a: None) if args.json else (lambda *a: print(*a, file=sys.stderr, flush=True))
-    real = load_folder(args.data)
-    skolj = sorted({r.label for r in real})
+def shipped_rows(shipped, real, seed: int) -> dict:
+    """The shipped model (all symbols) on 40 simulated users left out of training (1520 gestures) and 400
+    non-gestures, on the shared real recordings (which it was trained on), and its speed."""
     rows = {}
-
-    log("paper protocol ...")
-    runs = [paper_protocol(real, seed=args.seed + k) for k in range(args.repeats)]
-    rows["paper protocol"] = {"value": float(np.mean([r["accuracy"] for r in runs])),
-                              "min": float(np.min([r["accuracy"] for r in runs])),
-                              "n_test": runs[0]["n_test"], "excluded": runs[0]["excluded"]}
-
-    rows.update(_mean_rows([simulated_rows(real, skolj, args.users, args.epochs, args.seed + k, log)
-                            for k in range(args.seeds)]))
-
-    log("all symbols, shipped model ...")
-    shipped = default_model()
-    held_all = synthetic_dataset(G.SYMBOLS, 10, 1, seed=args.seed + 2000)
+    held_all = synthetic_dataset(G.SYMBOLS, 40, 1, seed=seed + 2000)
     res_all = evaluate(shipped, held_all)
     rows["left-out sim users ALL"] = {"value": res_all["accuracy"], "n": len(held_all)}
     rows["left-out sim users ALL, falsely rejected"] = {"value": res_all["rejected"] / res_all["n"], "n": len(held_all)}
     rows["shipped model on shared real"] = {"value": evaluate(shipped, real)["accuracy"], "n": len(real),
                                             "note": "trained on these recordings too"}
-
-    held_all_neg = synthetic_non_gestures(200, seed=args.seed + 2001)
+    held_all_neg = synthetic_non_gestures(400, seed=seed + 2001)
     rows["non-gestures rejected (shipped)"] = {
         "value": float(np.mean([lab == REJECT for lab, _ in shipped.predict(held_all_neg)])), "n": len(held_all_neg)}
-
     batch = held_all[:100]
     shipped.predict(batch[:4])
     t = time.perf_counter()
@@ -165,6 +140,38 @@ def main() -> int:
     for r in batch[:20]:
         shipped.predict([r])
     rows["ms per gesture (one at a time)"] = {"value": (time.perf_counter() - t) / 20 * 1000, "n": 20}
+    return rows
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--users", type=int, default=100, help="simulated users for training")
+    ap.add_argument("--epochs", type=int, default=15)
+    ap.add_argument("--repeats", type=int, default=3, help="seeds of the paper protocol")
+    ap.add_argument("--data", type=Path, default=REAL)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--seeds", type=int, default=3, help="seeds of every row that trains on simulated users "
+                    "(the figure is their mean)")
+    ap.add_argument("--model", type=Path, default=None, help="the shipped model's rows for this model instead")
+    ap.add_argument("--shipped-only", action="store_true", help="only the shipped model's rows")
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args()
+    log = (lambda *a: None) if args.json else (lambda *a: print(*a, file=sys.stderr, flush=True))
+    real = load_folder(args.data)
+    skolj = sorted({r.label for r in real})
+    rows = {}
+
+    if not args.shipped_only:
+        log("paper protocol ...")
+        runs = [paper_protocol(real, seed=args.seed + k) for k in range(args.repeats)]
+        rows["paper protocol"] = {"value": float(np.mean([r["accuracy"] for r in runs])),
+                                  "min": float(np.min([r["accuracy"] for r in runs])),
+                                  "n_test": runs[0]["n_test"], "excluded": runs[0]["excluded"]}
+        rows.update(_mean_rows([simulated_rows(real, skolj, args.users, args.epochs, args.seed + k, log)
+                                for k in range(args.seeds)]))
+
+    log("all symbols, shipped model ...")
+    rows.update(shipped_rows(default_model() if args.model is None else GestureModel.load(args.model), real, args.seed))
 
     result = {"rows": rows, "targets": TARGETS, "users": args.users, "epochs": args.epochs, "seed": args.seed}
     if args.json:

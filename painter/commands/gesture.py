@@ -64,6 +64,16 @@ def register(sub) -> None:
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_train)
 
+    p = gs.add_parser("combine", help="one model of several strong ones trained apart (probabilities averaged), "
+                                      "its rejection threshold calibrated again on simulated users")
+    p.add_argument("models", nargs="+", type=Path, help="strong models (.safetensors) knowing the same symbols")
+    p.add_argument("--out", required=True, type=Path, help="the combined model; a JSON card is written beside it")
+    p.add_argument("--calibration-users", type=int, default=300,
+                   help="simulated users (and a quarter as many non-gestures per symbol) for the threshold")
+    p.add_argument("--seed", type=int, default=0, help="the calibration users are those `train --seed` calibrates on")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_combine)
+
     p = gs.add_parser("eval", help="accuracy of a model on a folder of recordings (a rejection counts as wrong)")
     p.add_argument("--model", type=Path, default=None, help="model (default: the shipped one)")
     p.add_argument("--data", required=True, type=Path)
@@ -216,9 +226,7 @@ def cmd_train(args) -> int:
     if args.model == "strong":
         # the rejection threshold is calibrated on simulated users who are not in the training set
         n_cal = max(4, args.synthetic_users // 10) if args.synthetic_users else 0
-        calibration = (synthetic_dataset(letters, n_cal, 1, seed=args.seed + 104729)
-                       + synthetic_non_gestures(max(40, n_cal * len(letters) // 4), seed=args.seed + 104723,
-                                                symbols=letters)) if n_cal else None
+        calibration = _calibration_users(letters, n_cal, args.seed) if n_cal else None
         card["data"]["calibration_users"] = n_cal
         kw.update(epochs=args.epochs, real_weight=args.real_weight, calibration=calibration)
         if not args.json:
@@ -228,6 +236,37 @@ def cmd_train(args) -> int:
     summary = {"out": str(args.out), "model": args.model, "n_train": len(recs), "n_negatives": n_neg,
                "classes": model.classes, "threshold": round(model.threshold, 4)}
     emit_json(summary) if args.json else info(f"trained {args.model} on {len(recs)} gestures -> {args.out}")
+    return 0
+
+
+def _calibration_users(letters, n: int, seed: int) -> list:
+    """Simulated users a model is calibrated on (one gesture of every symbol each) and a quarter as many
+    non-gestures per symbol: never the users `train` simulates for training with any small seed."""
+    from ..glovesim import synthetic_dataset, synthetic_non_gestures
+
+    return (synthetic_dataset(letters, n, 1, seed=seed + 104729)
+            + synthetic_non_gestures(max(40, n * len(letters) // 4), seed=seed + 104723, symbols=letters))
+
+
+def cmd_combine(args) -> int:
+    from ..gesture import GestureModel, ensemble
+
+    _positive("--calibration-users", args.calibration_users)
+    if len(args.models) < 2:
+        raise InputError("combine needs at least two models")
+    models = [GestureModel.load(p) for p in args.models]
+    letters = models[0].symbols
+    card = {"data": {"calibration_users": args.calibration_users, "letters": "".join(letters)
+                     if len(letters) < len(G.SYMBOLS) else "ALL", "members": [str(p) for p in args.models]},
+            "seed": args.seed, "command": "dronelight " + shlex.join(sys.argv[1:])}
+    model = ensemble(models, _calibration_users(letters, args.calibration_users, args.seed), card=card)
+    model.save(args.out)
+    summary = {"out": str(args.out), "members": len(models), "classes": model.classes,
+               "threshold": round(model.threshold, 4), "val_accuracy": model.card.get("val_accuracy"),
+               "calibration_false_rejection": model.card.get("calibration_false_rejection"),
+               "calibration_non_gestures_rejected": model.card.get("calibration_non_gestures_rejected")}
+    emit_json(summary) if args.json else info(f"combined {len(models)} models -> {args.out} "
+                                              f"(threshold {model.threshold:.3f})")
     return 0
 
 
