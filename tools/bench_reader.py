@@ -4,6 +4,7 @@
 
 1. accuracy per symbol on held-out render conditions (camera angles, sizes, lens distortion, noise and
    fonts never used in training; `reader.trainset.HELD_OUT`)                          target >= 0.995
+   and, to see what each costs, one held-out axis at a time (and none: the training ranges)
 2. `none` false positives: clutter-only composites read as a symbol                   target <= 0.5 %
 3. milliseconds per crop (CNN, batch of 256, and single crops)                         target <= 2 ms
 4. video validation: full rendered videos of every symbol (`render_frames` through several cameras, cut
@@ -47,8 +48,9 @@ VIDEO_CAMERAS = {
 }
 
 
-def held_out_accuracy(reader: Reader, n: int, seed: int = 777) -> dict:
-    X, y = TS.make_dataset(n, seed=seed, cond=TS.HELD_OUT, classes=tuple(SYMBOLS), aspect_gamma=reader.aspect_gamma)
+def held_out_accuracy(reader: Reader, n: int, seed: int = 777, cond=TS.HELD_OUT) -> dict:
+    """Accuracy on `n` fast renders of every symbol under `cond` (default: every held-out axis at once)."""
+    X, y = TS.make_dataset(n, seed=seed, cond=cond, classes=tuple(SYMBOLS), aspect_gamma=reader.aspect_gamma)
     pred = reader.classify(X).argmax(1)
     truth = np.array([CLASSES.index(SYMBOLS[i]) for i in y])
     per = {s: float((pred[truth == CLASSES.index(s)] == CLASSES.index(s)).mean()) for s in SYMBOLS}
@@ -154,7 +156,15 @@ def main(argv=None) -> int:
     res["held_out_render"] = held_out_accuracy(reader, n)
     print(f"held-out render conditions: accuracy {res['held_out_render']['accuracy']:.4f} "
           f"(n={res['held_out_render']['n']}, target >= 0.995); worst {res['held_out_render']['worst']}", flush=True)
-    res["none"] = none_false_positives(reader, 100 if args.quick else 1000)
+    # one held-out axis at a time (the rest in the training ranges), and the training ranges themselves
+    res["one_axis"] = {}
+    for axis in ("training ranges",) + tuple(k for k in TS.HELD_OUT if k != "fonts"):
+        cond = dict(TS.TRAIN, **({} if axis == "training ranges" else {axis: TS.HELD_OUT[axis]}))
+        res["one_axis"][axis] = round(held_out_accuracy(reader, 2 if args.quick else 10, seed=779, cond=cond)
+                                      ["accuracy"], 4)
+    print(f"one held-out axis at a time (n={(2 if args.quick else 10) * len(SYMBOLS)} each): {res['one_axis']}",
+          flush=True)
+    res["none"] = none_false_positives(reader, 100 if args.quick else 3000)
     print(f"none false positives: {res['none']['false_positive_rate'] * 100:.2f} % (n={res['none']['n']}, "
           "target <= 0.5 %)", flush=True)
     res["speed"] = ms_per_crop(reader)
@@ -188,6 +198,7 @@ def main(argv=None) -> int:
                        "held_out_render_accuracy": round(res["held_out_render"]["accuracy"], 4),
                        "held_out_render_n": res["held_out_render"]["n"],
                        "held_out_render_worst": res["held_out_render"]["worst"],
+                       "one_held_out_axis_at_a_time": res["one_axis"],
                        "none_false_positive_rate": round(res["none"]["false_positive_rate"], 4),
                        "none_n": res["none"]["n"],
                        "ms_per_crop_batch256": round(res["speed"]["batch256_ms_per_crop"], 3)}
