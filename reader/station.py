@@ -99,8 +99,10 @@ class Track:
         self.box = [min(self.box[0], box[0]), min(self.box[1], box[1]), max(self.box[2], box[2]),
                     max(self.box[3], box[3])]
 
-    def fixed(self, radius: float = 4.0) -> bool:
-        """Has not moved since it appeared: a street light or another fixed lamp, not the drone."""
+    def fixed(self, radius: float = 2.5) -> bool:
+        """Has not moved since it appeared (by `radius` half-resolution pixels): a street light or another
+        fixed lamp, not the drone. A lamp's light stays within a pixel or two; a far LED drawing a 1's short
+        flag moves only 4 px in its first 1.5 s."""
         p = np.asarray(self.xy, float)
         return float(np.abs(p - p[0]).max()) < radius
 

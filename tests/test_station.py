@@ -109,21 +109,29 @@ def test_a_doubtful_light_just_before_the_painting_does_not_join_the_message(tmp
     assert [m.text for m in st.messages] == ["V"] and [a.message for a in st.alarms] == ["V"]
 
 
-def test_a_far_painting_light_that_starts_slowly_is_not_taken_for_a_fixed_lamp():
+@pytest.mark.parametrize("case", ["6 at 10.6 m", "1 at 12 m"])
+def test_a_far_painting_light_that_starts_slowly_is_not_taken_for_a_fixed_lamp(case):
     """11 m away the LED crosses only a few pixels in a stroke's first half second (it starts from rest):
-    it must not be dismissed as a fixed lamp, which would black out its spot and lose the character."""
+    it must not be dismissed as a fixed lamp, which would black out its spot and lose the character.
+    A 1 begins with its short flag, up and back: at 12 m through a 90 deg lens its light stays within 8 px
+    of where it lit for the first 1.5 s (a lamp's stays within 1-2 px)."""
     from painter.drones.sim import SimDrone
     from painter.plan import plan_text
     from reader.camera import Camera
     from reader.render import render_frames
 
-    # a round trip of the hard conditions (evaluate --seed 0, trial 146) that the station once missed
-    log = SimDrone(wind_mps=0.41, seed=108886106).fly(plan_text("6", height=0.89))
-    cam = Camera(width=960, height=540, hfov_deg=76.6, position=(0.91, -10.57, 1.47), fps=27.9, shutter_s=0.036)
+    if case == "6 at 10.6 m":  # a round trip of the hard conditions (evaluate --seed 0, trial 146) once missed
+        log = SimDrone(wind_mps=0.41, seed=108886106).fly(plan_text("6", height=0.89))
+        cam = Camera(width=960, height=540, hfov_deg=76.6, position=(0.91, -10.57, 1.47), fps=27.9, shutter_s=0.036)
+        scene = dict(scene="night", distractors=1, seed=1178060164, noise=4.66)
+    else:
+        log = SimDrone(wind_mps=0.3, seed=2).fly(plan_text("1", height=0.8))
+        cam = Camera(width=960, height=540, hfov_deg=90, position=(0, -12, 1.5), look_at=(0, 0, 1.5), fps=25.0)
+        scene = dict(scene="night", distractors=0, noise=3.0, seed=3)
     lines = []
     st = Station(default_reader(), station="s", source="far", log=lines.append)
     t = 0.0
-    for i, frame in enumerate(render_frames(log, cam, scene="night", distractors=1, seed=1178060164, noise=4.66)):
+    for i, frame in enumerate(render_frames(log, cam, **scene)):
         t = i / cam.fps
         st.feed(t, frame)
     st.finish(t)
