@@ -34,6 +34,13 @@ from .alarms import Alarm, alarm_id, match_rule
 from .cnn import NONE, Reader, Reading
 
 SCALE = 2  # lights are found on a half-resolution image
+# a flickering lamp is followed as many short tracks: their times add up where one went out unmoved and the
+# next lit within this many half-resolution pixels and seconds
+STILL_SPOT_PX, STILL_SPOT_GAP_S = 5.0, 2.0
+# a light that stays within FIXED_PX (half-resolution px) for `fixed_s`, or within FIXED_PX_LONG for twice
+# that, is a lamp: a far LED drawing a 1's short flag moves only 4 px in its first 1.5 s, a flickering
+# lamp's centroid jitters by up to 3-4 px
+FIXED_PX, FIXED_PX_LONG = 2.5, 4.0
 
 
 @dataclass
@@ -87,6 +94,7 @@ class Track:
         self.from_edge = False
         self.continues = True  # lit where and when the character's light was last seen (a broken-off piece)
         self.checked_s = 0.0
+        self.still_s = 0.0  # how long a flickering light shone still at this spot before this track began
 
     @property
     def on_s(self) -> float:
@@ -99,10 +107,9 @@ class Track:
         self.box = [min(self.box[0], box[0]), min(self.box[1], box[1]), max(self.box[2], box[2]),
                     max(self.box[3], box[3])]
 
-    def fixed(self, radius: float = 2.5) -> bool:
+    def fixed(self, radius: float) -> bool:
         """Has not moved since it appeared (by `radius` half-resolution pixels): a street light or another
-        fixed lamp, not the drone. A lamp's light stays within a pixel or two; a far LED drawing a 1's short
-        flag moves only 4 px in its first 1.5 s."""
+        fixed lamp, not the drone."""
         p = np.asarray(self.xy, float)
         return float(np.abs(p - p[0]).max()) < radius
 
@@ -141,6 +148,7 @@ class Station:
         self.shape = None
         self.bg = self.bg3 = self.static = None
         self.tracks: list[Track] = []  # lights seen lately
+        self.still_spots: list[list] = []  # [x, y, seconds lit, last seen]: where a light went out unmoved
         self.char_tracks: list[Track] = []  # the painting light of the character being painted
         self.region = None  # where the drone paints this message (full-resolution box)
         self.char_t0 = None
@@ -210,6 +218,7 @@ class Station:
                     best, bd = tr, d
             if best is None:
                 best = Track(t, (cx, cy), box)
+                best.still_s = self._still_before(t, cx, cy)
                 m = 0.03 * lit.shape[1]
                 # a light coming in over the frame's edge is a passer-by until it proves otherwise
                 best.from_edge = cx < m or cy < m or cx > lit.shape[1] - m or cy > lit.shape[0] - m
@@ -224,8 +233,14 @@ class Station:
         for tr in self.tracks:
             # a lamp is judged after `fixed_s` on the spot: the LED starts each stroke from rest and, far
             # away, may cross only a few pixels in its first half second
-            if not tr.mover and tr.on_s >= self.fixed_s and tr.fixed():
+            # ... within 2.5 px; one that has shone 3 s may have jittered 4 px (a flickering lamp's centroid)
+            lit_s = tr.on_s + tr.still_s
+            radius = FIXED_PX if lit_s < 2 * self.fixed_s else FIXED_PX_LONG
+            if not tr.mover and lit_s >= self.fixed_s and tr.fixed(radius):
                 tr.mover, tr.patches = True, []
+                for other in self.char_tracks:  # the same lamp's earlier flickers
+                    if other.fixed(radius) and np.hypot(*np.subtract(other.xy[0], tr.xy[0])) < STILL_SPOT_PX:
+                        other.mover, other.patches = True, []
                 x, y = (int(v) for v in tr.xy[0])
                 cv2.circle(self.static, (x, y), 6, 255.0, -1)  # and stays fixed: ignore that spot from now on
                 self.log(f"fixed light at {x * SCALE},{y * SCALE} ignored (not the painting light)")
@@ -248,7 +263,11 @@ class Station:
             self.char_t0 = min(tr.t0 for tr in self.char_tracks)
             if self.message is not None and not self.message.chars:
                 self.message.t0 = round(self.char_t0, 1)
+        for tr in self.tracks:
+            if t - tr.t1 >= 0.25 and not tr.mover and tr.fixed(FIXED_PX_LONG):
+                self._went_out_still(tr)
         self.tracks = [tr for tr in self.tracks if t - tr.t1 < 0.25 and len(tr.ts) < 100_000]
+        self.still_spots = [sp for sp in self.still_spots if t - sp[3] < STILL_SPOT_GAP_S]
         if self.char_tracks:
             lit_t = max(tr.t1 for tr in self.char_tracks)
             if self.last_lit is None or lit_t > self.last_lit:
@@ -258,6 +277,22 @@ class Station:
             self.char_t0 = None
             if self.message is not None and not self.message.chars:
                 self.message = None
+
+    def _still_before(self, t: float, x: float, y: float) -> float:
+        """Seconds a light shone unmoved at (x, y) in its flickers before now (0 if none lately)."""
+        for sx, sy, secs, last in self.still_spots:
+            if t - last < STILL_SPOT_GAP_S and np.hypot(x - sx, y - sy) < STILL_SPOT_PX:
+                return secs
+        return 0.0
+
+    def _went_out_still(self, tr: Track) -> None:
+        """Remember where a light went out without having moved: a flickering lamp lights there again."""
+        x, y = tr.xy[0]
+        for sp in self.still_spots:
+            if np.hypot(x - sp[0], y - sp[1]) < STILL_SPOT_PX:
+                sp[2], sp[3] = max(sp[2], tr.still_s + tr.on_s), tr.t1
+                return
+        self.still_spots.append([x, y, tr.still_s + tr.on_s, tr.t1])
 
     def _on_s_needed(self, tr: Track) -> float:
         """How long a light must shine to count as painting: `min_on_s` beside the character being painted

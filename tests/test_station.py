@@ -236,3 +236,29 @@ def test_the_next_stroke_may_start_a_stroke_length_away_from_the_strokes_so_far(
         st.feed(t, frame)
     st.finish(t)
     assert any(ln.startswith("character 1 at 4.6-11.4s") for ln in lines), lines
+
+
+def test_a_flickering_lamp_is_known_for_a_lamp_across_its_flickers():
+    """A flickering street light is followed as many short lights, none on long enough to be judged fixed;
+    beside the letter each joined the character and kept it open. Here (evaluate with
+    datasets/conditions/extreme.json, seed 3, trial 65: a 1 painted 10 m away in a city) the character began
+    with the lamp at 1.6 s instead of with the LED at 4.8 s. The times of lights that went out unmoved at one
+    spot now add up, so the lamp is known for one after its first flickers."""
+    import json
+    from pathlib import Path
+
+    import numpy as np
+
+    from painter.drones.sim import SimDrone
+    from painter.plan import plan_text
+    from reader.conditions import Conditions
+    from reader.roundtrip import _watch
+
+    rng = np.random.default_rng([3, 65, 1])  # the trial's own draws, in run_trial's order
+    path = Path(__file__).resolve().parent.parent / "datasets" / "conditions" / "extreme.json"
+    cond = Conditions.from_json(json.loads(path.read_text())).draw(rng)
+    log = SimDrone(wind_mps=cond["wind_mps"], seed=int(rng.integers(2**31))).fly(
+        plan_text("1", height=cond["letter_height_m"]))
+    station, _ = _watch(log, cond, int(rng.integers(2**31)), False)
+    chars = [c for m in station.messages for c in m.chars]
+    assert len(chars) == 1 and chars[0].t0 >= 4.5, [(c.t0, c.t1, c.reading.symbol) for c in chars]
