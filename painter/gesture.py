@@ -457,6 +457,8 @@ def ensemble(models: list[GestureModel], calibration, frr: float = 0.01, card: d
     for m in models:
         if m.kind != "strong":
             raise InputError("only strong models can be combined")
+        if m.card.get("ensemble"):
+            raise InputError("a model that is already an ensemble cannot be combined again: combine its members")
         if m.classes != models[0].classes:
             raise InputError("the models know different symbols; train them with the same --letters")
     try:

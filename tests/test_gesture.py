@@ -100,6 +100,8 @@ def test_an_ensemble_averages_its_members_and_is_calibrated_again(small_sets, tm
     rc = main(["gesture", "combine", str(pa), str(po), "--out", str(tmp_path / "x.safetensors")])
     err = capsys.readouterr().err
     assert rc == 2 and "different symbols" in err and not (tmp_path / "x.safetensors").exists()
+    rc = main(["gesture", "combine", str(tmp_path / "ab.safetensors"), str(pa), "--out", str(tmp_path / "x.safetensors")])
+    assert rc == 2 and "already an ensemble" in capsys.readouterr().err
 
 
 def test_pickle_and_garbage_model_files_are_refused(tmp_path):
