@@ -162,7 +162,7 @@ def test_sitl_served_vehicle_lands_on_ctrl_c_mid_flight(udp_port, plan_s, tmp_pa
         fly.send_signal(signal.SIGINT)
         _, err = fly.communicate(timeout=20)
         sitl.send_signal(signal.SIGINT)
-        out, _ = sitl.communicate(timeout=10)
+        out, _ = sitl.communicate(timeout=30)  # a busy CI machine once took longer than 10 s
     finally:
         for proc in (sitl, fly):
             if proc is not None:

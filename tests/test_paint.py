@@ -78,7 +78,8 @@ def _paint_on(vehicle, session, udp_port, capsys):
 
 
 def test_ctrl_c_during_a_live_flight_lands_and_closes(session, udp_port, capsys):
-    import _thread
+    import os
+    import signal
     import threading
 
     from painter.drones.loopback_crazyflie import LoopbackCrazyflie
@@ -90,8 +91,8 @@ def test_ctrl_c_during_a_live_flight_lands_and_closes(session, udp_port, capsys)
         for _ in range(2000):
             if any(e.startswith("trajectory") for _, e in list(vehicle.events)):
                 wait.wait(1.0)
-                _thread.interrupt_main()  # what Ctrl-C does
-                return
+                os.kill(os.getpid(), signal.SIGINT)  # what Ctrl-C does: a real signal, which also wakes a
+                return                              # main thread blocked in a wait (interrupt_main does not)
             wait.wait(0.02)
 
     threading.Thread(target=interrupt_when_painting, daemon=True).start()
