@@ -144,9 +144,12 @@ def test_sitl_served_vehicle_lands_on_ctrl_c_mid_flight(udp_port, plan_s, tmp_pa
     plan_path, log_path = tmp_path / "s.json", tmp_path / "flight.json"
     plan_s.save(plan_path)
     x, y, _ = plan_s.xyz[0]
+    def ctrl_c_works():  # a shell that starts CI in the background hands its children SIGINT ignored
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+
     sitl = subprocess.Popen([sys.executable, "-m", "reader.cli", "sitl", "crazyflie", "--port", str(udp_port),
                              "--start", f"{x},{y},0", "--json"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)
+                            text=True, preexec_fn=ctrl_c_works)
     fly = None
     try:
         deadline = time.monotonic() + 20
@@ -154,7 +157,7 @@ def test_sitl_served_vehicle_lands_on_ctrl_c_mid_flight(udp_port, plan_s, tmp_pa
             assert time.monotonic() < deadline and sitl.poll() is None, "sitl did not start"
         fly = subprocess.Popen([sys.executable, "-m", "reader.cli", "fly", "--plan", str(plan_path), "--backend",
                                 "crazyflie", "--uri", f"udp://127.0.0.1:{udp_port}", "--log", str(log_path)],
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=ctrl_c_works)
         while "painting" not in (fly.stderr.readline() or "painting"):
             pass
         assert fly.poll() is None, "the flight never started"
@@ -162,7 +165,7 @@ def test_sitl_served_vehicle_lands_on_ctrl_c_mid_flight(udp_port, plan_s, tmp_pa
         fly.send_signal(signal.SIGINT)
         _, err = fly.communicate(timeout=20)
         sitl.send_signal(signal.SIGINT)
-        out, _ = sitl.communicate(timeout=30)  # a busy CI machine once took longer than 10 s
+        out, _ = sitl.communicate(timeout=10)
     finally:
         for proc in (sitl, fly):
             if proc is not None:

@@ -96,7 +96,12 @@ def test_ctrl_c_during_a_live_flight_lands_and_closes(session, udp_port, capsys)
             wait.wait(0.02)
 
     threading.Thread(target=interrupt_when_painting, daemon=True).start()
-    rc, captured = _paint_on(vehicle, session, udp_port, capsys)
+    # Ctrl-C raises KeyboardInterrupt even where CI was started in the background (SIGINT then ignored)
+    before = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        rc, captured = _paint_on(vehicle, session, udp_port, capsys)
+    finally:
+        signal.signal(signal.SIGINT, before)
     assert rc == 130 and "interrupted" in captured.err
     summary = json.loads(captured.out.strip().splitlines()[-1])
     assert summary["flights"] == 0 and summary["gestures"] >= 1  # the interrupted flight is not counted
