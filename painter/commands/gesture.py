@@ -21,6 +21,11 @@ def _letters(text: str) -> list[str]:
     return out
 
 
+def _letters_name(letters) -> str:
+    """How a card names a list of symbols: the letters, or ALL for the whole glyph library."""
+    return "".join(letters) if len(letters) < len(G.SYMBOLS) else "ALL"
+
+
 def _positive(name, value, minimum=1):
     if value < minimum:
         raise InputError(f"{name} must be >= {minimum}, got {value}")
@@ -220,7 +225,7 @@ def cmd_train(args) -> int:
     negatives = synthetic_non_gestures(n_neg, seed=args.seed + 7919, symbols=letters)
     card = {"data": {"folders": [str(d) for d in args.data], "synthetic_users": args.synthetic_users,
                      "per_user": args.per_user, "negatives": n_neg,
-                     "letters": "".join(letters) if len(letters) < len(G.SYMBOLS) else "ALL"},
+                     "letters": _letters_name(letters)},
             "seed": args.seed, "command": "dronelight " + shlex.join(sys.argv[1:])}
     kw = {"card": card}
     if args.model == "strong":
@@ -252,12 +257,10 @@ def cmd_combine(args) -> int:
     from ..gesture import GestureModel, ensemble
 
     _positive("--calibration-users", args.calibration_users)
-    if len(args.models) < 2:
-        raise InputError("combine needs at least two models")
     models = [GestureModel.load(p) for p in args.models]
     letters = models[0].symbols
-    card = {"data": {"calibration_users": args.calibration_users, "letters": "".join(letters)
-                     if len(letters) < len(G.SYMBOLS) else "ALL", "members": [str(p) for p in args.models]},
+    card = {"data": {"calibration_users": args.calibration_users, "letters": _letters_name(letters),
+                     "members": [str(p) for p in args.models]},
             "seed": args.seed, "command": "dronelight " + shlex.join(sys.argv[1:])}
     model = ensemble(models, _calibration_users(letters, args.calibration_users, args.seed), card=card)
     model.save(args.out)
