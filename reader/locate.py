@@ -86,7 +86,7 @@ def _adaptive_mask(sm: np.ndarray) -> np.ndarray:
     return (sm > cut[labels]).astype(np.uint8)
 
 
-def _pieces(fg: np.ndarray, threshold: float | None = None) -> list[tuple]:
+def _pieces(fg: np.ndarray) -> list[tuple]:
     """The pieces of light that may be the trail: (x, y, w, h, lit, straight, lamp, peak, weight), heaviest
     first.
 
@@ -94,7 +94,7 @@ def _pieces(fg: np.ndarray, threshold: float | None = None) -> list[tuple]:
     and a straight line keep only part of their weight for the choice of the symbol's first piece."""
     # thresholded after a light blur: a thin faint trail survives it, the noise haze averages out
     sm = cv2.GaussianBlur(fg, (0, 0), SMOOTH_SIGMA)
-    mask = _adaptive_mask(sm) if threshold is None else (sm > threshold).astype(np.uint8)
+    mask = _adaptive_mask(sm)
     mask = cv2.morphologyEx(mask, cv2.MORPH_OPEN, np.ones((2, 2), np.uint8))
     _erase_streaks(mask)
     joined = cv2.dilate(mask, np.ones((5, 5), np.uint8))  # a dashed or broken trail is one piece
@@ -151,11 +151,10 @@ def _grow(keep: list[tuple], shape) -> tuple[int, int, int, int]:
     return int(x0), int(y0), int(max(1, x1 - x0)), int(max(1, y1 - y0))
 
 
-def locate(img: np.ndarray, threshold: float | None = None, fg: np.ndarray | None = None
-           ) -> tuple[int, int, int, int] | None:
+def locate(img: np.ndarray, fg: np.ndarray | None = None) -> tuple[int, int, int, int] | None:
     """Bounding box [x, y, w, h] of the painted trail, or None when nothing is painted."""
     fg = foreground(img) if fg is None else fg
-    keep = _pieces(fg, threshold)
+    keep = _pieces(fg)
     return _grow(keep, fg.shape) if keep else None
 
 
