@@ -225,10 +225,15 @@ def test_low_battery_fails_preflight_and_emergency_stop_locks(udp_port, tmp_path
     assert vehicle.locked and not vehicle.motors_on
 
 
-def test_battery_sagging_in_flight_stops_the_plan_and_lands(udp_port, plan_s, tmp_path, capsys):
-    """The loopback battery drains under load; below pm.lowVoltage for 1 s, the plan stops, LED off, landed."""
+@pytest.mark.parametrize("param_latency_s", [0.0, 0.25], ids=["fast link", "slow parameter writes"])
+def test_battery_sagging_in_flight_stops_the_plan_and_lands(udp_port, plan_s, tmp_path, capsys, param_latency_s):
+    """The loopback battery drains under load; below pm.lowVoltage for 1 s, the plan stops, LED off, landed.
+
+    cflib sends a parameter write only once the one before it is answered, while commander packets go out at
+    once: with slow parameter answers a land sent straight after the LED-off would descend painting."""
     x, y, _ = plan_s.xyz[0]
-    vehicle = LoopbackCrazyflie(port=udp_port, start=(x, y, 0.0), drain_v_per_s=0.2).start()
+    vehicle = LoopbackCrazyflie(port=udp_port, start=(x, y, 0.0), drain_v_per_s=0.2,
+                                param_latency_s=param_latency_s).start()
     plan_path, log_path = tmp_path / "s.json", tmp_path / "flight.json"
     plan_s.save(plan_path)
     try:

@@ -113,6 +113,7 @@ class CrazyflieDrone(Drone):
         self._health: dict = {}
         self._led: list[tuple[float, tuple]] = [(0.0, (0.0, 0.0, 0.0))]
         self._ring = {"effect": None, "solidRed": 0, "solidGreen": 0, "solidBlue": 0}
+        self._effect_writes = self._effect_acks = 0  # ring.effect writes sent, and confirmations seen
         self._last_rx = (None, 0.0)  # (vehicle time s, wall time) of the newest log sample
         self._log_from = -np.inf
         self._ms_wrap = 0
@@ -143,10 +144,7 @@ class CrazyflieDrone(Drone):
         self._start_logs()
         self.cf.param.add_update_callback(group="ring", cb=self._on_ring)
         self._set("commander.enHighLevel", 1)
-        self._set("ring.effect", EFFECT_OFF)
-        end = time.monotonic() + 2.0
-        while self._ring["effect"] != EFFECT_OFF and time.monotonic() < end:
-            time.sleep(0.01)
+        self._ring_off(timeout_s=2.0)
         with self._lock:  # the LED timeline starts dark, once the ring is confirmed off
             self._led = [(0.0, (0.0, 0.0, 0.0))]
 
@@ -165,6 +163,24 @@ class CrazyflieDrone(Drone):
             self.cf.param.set_value(name, str(value))
         except KeyError:
             raise DroneError(f"crazyflie at {self.uri}: firmware has no parameter {name} (is the deck fitted?)")
+        if name == "ring.effect":
+            with self._lock:
+                self._effect_writes += 1
+
+    def _ring_off(self, timeout_s: float) -> bool:
+        """Switch the ring off and wait until the firmware has confirmed every ring.effect write so far.
+
+        cflib queues parameter writes behind each other while commander packets go out at once, so
+        without this wait a land command can overtake the LED-off (or a late LED-on) and paint the descent."""
+        self._set("ring.effect", EFFECT_OFF)
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            with self._lock:
+                done = self._effect_acks >= self._effect_writes and self._ring["effect"] == EFFECT_OFF
+            if done:
+                return True
+            time.sleep(0.005)
+        return False
 
     def _vehicle_time(self, ms: int) -> float:
         if ms < self._last_ms:
@@ -212,6 +228,9 @@ class CrazyflieDrone(Drone):
 
     def _on_ring(self, name: str, value: str) -> None:
         self._ring[name.split(".")[1]] = int(float(value))
+        if name == "ring.effect":
+            with self._lock:
+                self._effect_acks += 1
         r = self._ring
         rgb = (0.0, 0.0, 0.0)
         if r["effect"] == EFFECT_SOLID:
@@ -342,7 +361,7 @@ class CrazyflieDrone(Drone):
         """LED off, then the high-level commander lands from wherever the vehicle is (a trajectory included)."""
         self._landing = True
         hl = self.cf.high_level_commander
-        self._set("ring.effect", EFFECT_OFF)
+        self._ring_off(timeout_s=1.0)  # land anyway if the link drops the confirmation: down beats dark
         with self._lock:
             z = self._pose[-1][3] if self._pose else 1.0
         duration = max(1.0, z / self.takeoff_speed_mps)

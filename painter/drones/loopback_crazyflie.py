@@ -82,8 +82,10 @@ class LoopbackCrazyflie(LoopbackVehicle):
 
     def __init__(self, port: int = 19850, host: str = "127.0.0.1", start=(0.0, 0.0, 0.0), wind_mps: float = 0.0,
                  seed: int = 0, link_timeout_s: float = 0.5, battery_v: float = 4.1, sim_rate_hz: float = 500.0,
-                 drain_v_per_s: float = 0.0):
+                 drain_v_per_s: float = 0.0, param_latency_s: float = 0.0):
         super().__init__(battery_v, drain_v_per_s)
+        self.param_latency_s = float(param_latency_s)  # a parameter write takes effect (and is answered) this late
+        self._param_writes: list[tuple[float, int, bytes]] = []
         self.addr = (host, int(port))
         self.quad = Quadrotor(start, QuadrotorParams(), wind_mps, seed)
         self.link_timeout_s = float(link_timeout_s)
@@ -149,6 +151,7 @@ class LoopbackCrazyflie(LoopbackVehicle):
                     self._handle(data[0], bytes(data[1:]))
                 ready, _, _ = select.select([self.sock], [], [], 0)
             t = self.now
+            self._apply_param_writes(time.monotonic())
             with self._lock:
                 while self.quad.t + self.dt <= t:
                     self._physics()
@@ -401,10 +404,18 @@ class LoopbackCrazyflie(LoopbackVehicle):
         group, name, ctype, ro, _ = PARAM_TOC[pid]
         fmt = PARAM_TYPES[ctype][1]
         if ch == 2 and not ro and len(d) >= 2 + struct.calcsize(fmt):
-            self.params[pid] = struct.unpack(fmt, d[2:2 + struct.calcsize(fmt)])[0]
-            self._send(PORT_PARAM, 2, d[:2] + struct.pack(fmt, self.params[pid]))
+            self._param_writes.append((time.monotonic() + self.param_latency_s, pid, d))
+            self._apply_param_writes(time.monotonic())
         elif ch == 1:
             self._send(PORT_PARAM, 1, d[:2] + b"\0" + struct.pack(fmt, self.params[pid]))
+
+    def _apply_param_writes(self, now: float) -> None:
+        """Apply and answer the parameter writes that are due, in the order they came."""
+        while self._param_writes and self._param_writes[0][0] <= now:
+            _, pid, d = self._param_writes.pop(0)
+            fmt = PARAM_TYPES[PARAM_TOC[pid][2]][1]
+            self.params[pid] = struct.unpack(fmt, d[2:2 + struct.calcsize(fmt)])[0]
+            self._send(PORT_PARAM, 2, d[:2] + struct.pack(fmt, self.params[pid]))
 
     def _mem(self, ch: int, d: bytes) -> None:
         if ch == 0:
