@@ -114,7 +114,9 @@ class Track:
         return float(np.abs(p - p[0]).max()) < radius
 
     def steady_mover(self, window_s: float) -> bool:
-        """Moving on a straight line without ever slowing down over the last `window_s`: not a painted stroke."""
+        """Moving on a straight line without ever slowing down over the last `window_s`, and not started
+        from rest where it first lit: not a painted stroke (the drone starts every stroke standing still,
+        however long the stroke; headlights and aircraft come into view at speed)."""
         ts = np.asarray(self.ts)
         sel = ts >= ts[-1] - window_s
         p = np.asarray(self.xy, float)[sel]
@@ -127,7 +129,21 @@ class Track:
             return False
         k = max(2, len(steps) // 6)  # speed over sixths of the window
         speeds = [steps[i:i + k].mean() for i in range(0, len(steps) - k + 1, k)]
-        return min(speeds) > 0.45 * float(np.mean(steps))
+        return min(speeds) > 0.45 * float(np.mean(steps)) and not self.started_from_rest()
+
+    def started_from_rest(self, first_s: float = 0.25) -> bool:
+        """Its first `first_s` (after it lit away from the frame's edge) it moved less than a third as fast
+        as it has moved since."""
+        if self.from_edge:
+            return False
+        ts, p = np.asarray(self.ts), np.asarray(self.xy, float)
+        first = ts <= ts[0] + first_s
+        n = int(first.sum())
+        if n < 3 or n >= len(ts) - 2:
+            return False
+        v_first = np.linalg.norm(p[n - 1] - p[0]) / max(ts[n - 1] - ts[0], 1e-6)
+        v_later = np.linalg.norm(np.diff(p[n - 1:], axis=0), axis=1).sum() / max(ts[-1] - ts[n - 1], 1e-6)
+        return v_first < v_later / 3
 
 
 class Station:

@@ -262,3 +262,43 @@ def test_a_flickering_lamp_is_known_for_a_lamp_across_its_flickers():
     station, _ = _watch(log, cond, int(rng.integers(2**31)), False)
     chars = [c for m in station.messages for c in m.chars]
     assert len(chars) == 1 and chars[0].t0 >= 4.5, [(c.t0, c.t1, c.reading.symbol) for c in chars]
+
+
+def test_a_tall_letter_s_long_stroke_is_not_taken_for_a_passing_light():
+    """A T 1.8 m tall: its upright takes 2.7 s at the planner's 1 m/s, longer than the station's 2.5 s
+    window for steady movers, and it was dropped as headlights (evaluate with 1.5-2 m letters read 0.67).
+    The drone starts every stroke from rest; a passing light comes into view at speed."""
+    from painter.drones.sim import SimDrone
+    from painter.plan import plan_text
+    from reader.camera import Camera
+    from reader.render import render_frames
+
+    log = SimDrone(wind_mps=0.19, seed=4).fly(plan_text("T", height=1.8))
+    cam = Camera(width=960, height=540, hfov_deg=59.4, position=(0.3, -5.6, 1.6), look_at=(0, 0, 1.9), fps=29.7)
+    lines = []
+    st = Station(default_reader(), station="s", source="tall", log=lines.append)
+    t = 0.0
+    for i, frame in enumerate(render_frames(log, cam, scene="night", distractors=0, noise=3.8, seed=7)):
+        t = i / cam.fps
+        st.feed(t, frame)
+    st.finish(t)
+    assert not any("moving steadily" in ln for ln in lines), lines
+    assert [m.text for m in st.messages] == ["T"], lines
+
+
+@pytest.mark.parametrize("start", ["at speed mid-frame", "from rest"])
+def test_a_light_on_a_long_straight_line_is_a_mover_unless_it_started_from_rest(start):
+    import numpy as np
+
+    from reader.station import Track
+
+    fps, v = 30.0, 60.0  # half-resolution px per second
+    ts = np.arange(0, 3.0, 1 / fps)
+    if start == "from rest":  # a stroke's start: speed ramps up over 0.5 s, then cruises
+        x = np.where(ts < 0.5, v * ts**2, v * (ts - 0.25))
+    else:
+        x = v * ts
+    tr = Track(0.0, (200 + x[0], 100.0), (0, 0, 1, 1))
+    for t, xi in zip(ts[1:], x[1:]):
+        tr.add(t, (200 + xi, 100.0), (0, 0, 1, 1))
+    assert tr.steady_mover(2.5) == (start == "at speed mid-frame")
