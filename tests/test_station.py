@@ -302,3 +302,28 @@ def test_a_light_on_a_long_straight_line_is_a_mover_unless_it_started_from_rest(
     for t, xi in zip(ts[1:], x[1:]):
         tr.add(t, (200 + xi, 100.0), (0, 0, 1, 1))
     assert tr.steady_mover(2.5) == (start == "at speed mid-frame")
+
+
+def test_watch_threshold_lets_a_long_lens_station_see_a_far_led(tmp_path, capsys):
+    """A V painted 19.6 m away, filmed through a 22 deg lens: the LED stands only 20-60 above the sky at
+    half resolution, under the default threshold (50), and nothing is seen; `--threshold 30` reads it."""
+    from painter.drones.sim import SimDrone
+    from painter.plan import plan_text
+    from reader.camera import Camera
+    from reader.cli import main
+    from reader.render import render_frames, write_video
+
+    log = SimDrone(wind_mps=0.1, seed=3).fly(plan_text("V"))
+    cam = Camera(width=960, height=540, hfov_deg=22.2, position=(0.5, -19.6, 1.6), look_at=(0.0, 0.0, 1.9), fps=30.0)
+    video = tmp_path / "far.mp4"
+    write_video(render_frames(log, cam, scene="night", noise=3.1, seed=11), video, cam.fps)
+    seen = {}
+    for thr in ("50", "30"):
+        alarms = tmp_path / f"alarms-{thr}.jsonl"
+        assert main(["watch", "--source", str(video), "--alarms", str(alarms), "--threshold", thr, "--json"]) == 0
+        out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+        seen[thr] = [a.message for a in read_alarms(alarms)] if alarms.exists() else []
+        assert out["alarms"] == len(seen[thr]), out
+    assert seen == {"50": [], "30": ["V"]}
+    assert main(["watch", "--source", str(video), "--alarms", str(tmp_path / "x.jsonl"), "--threshold", "0"]) == 2
+    assert "--threshold must be in 1..254" in capsys.readouterr().err
