@@ -72,6 +72,28 @@ def cycles_per_gesture(recs) -> np.ndarray:
     return (power * f).sum(axis=1) / power.sum(axis=1)
 
 
+def out_of_plane_share(recs) -> np.ndarray:
+    """Per gesture: the share of the low-passed motion's variance off its best-fit plane (least eigenvalue
+    over the sum): 0 for a letter drawn on a flat sheet, more when the hand also moves toward and away."""
+    out = []
+    for r in recs:
+        m = _smooth(r.accel)
+        w = np.linalg.eigvalsh(np.cov((m - m.mean(axis=0)).T))
+        out.append(w[0] / max(w.sum(), 1e-12))
+    return np.array(out)
+
+
+def energy_half_time(recs) -> np.ndarray:
+    """Per gesture: the fraction of its duration by which half the low-passed motion energy has gone by
+    (0.5 for a letter drawn at an even pace between the clasp and its release)."""
+    out = []
+    for r in recs:
+        m = _smooth(r.accel)
+        e = np.cumsum(((m - m.mean(axis=0)) ** 2).sum(axis=1))
+        out.append(np.searchsorted(e, 0.5 * e[-1]) / max(len(e) - 1, 1))
+    return np.array(out)
+
+
 def summary(recs):
     lens = np.array([len(r) for r in recs])
     means = np.array([r.accel.mean(axis=0) for r in recs])
@@ -85,7 +107,11 @@ def summary(recs):
             "plane_normal_axis_abs": normal.round(3).tolist(), "vibration_sd": vib.round(3).tolist(),
             "duration_s_mean": float(np.mean([len(r) / r.rate_hz for r in recs])),
             "cycles_per_gesture": {lab: round(float(cycles_per_gesture([r for r in recs if r.label == lab]).mean()), 2)
-                                   for lab in sorted({r.label for r in recs})}}
+                                   for lab in sorted({r.label for r in recs})},
+            "out_of_plane_share": round(float(out_of_plane_share(recs).mean()), 3),
+            "energy_half_time": {lab: round(float(energy_half_time([r for r in recs if r.label == lab]).mean()), 2)
+                                 for lab in sorted({r.label for r in recs})},
+            "energy_half_time_sd": round(float(energy_half_time(recs).std()), 3)}
 
 
 def main():
