@@ -33,6 +33,7 @@ class Conditions:
     scene: tuple = ("night", "clear")
     width: int = 960
     height: int = 540
+    station_threshold: int = 50         # the station's `watch --threshold` (a far camera with a long lens: 30)
 
     @classmethod
     def from_json(cls, d, source: str = "conditions") -> "Conditions":
@@ -62,12 +63,13 @@ class Conditions:
                 if not isinstance(scenes, list) or not scenes or any(s not in SCENES for s in scenes):
                     raise InputError(f"{source}: scene must be a list of {', '.join(SCENES)}")
                 kw[k] = tuple(scenes)
-            else:  # width, height
+            else:  # width, height, station_threshold
+                lo, hi = (1, 254) if k == "station_threshold" else (64, 4096)
                 try:
                     kw[k] = int(v)
-                    assert 64 <= kw[k] <= 4096
+                    assert lo <= kw[k] <= hi
                 except (TypeError, ValueError, AssertionError):
-                    raise InputError(f"{source}: {k} must be an integer in 64..4096") from None
+                    raise InputError(f"{source}: {k} must be an integer in {lo}..{hi}") from None
         if kw.get("hfov_deg", (50, 70))[1] >= 170:
             raise InputError(f"{source}: hfov_deg must stay below 170")
         return cls(**kw)
@@ -93,4 +95,4 @@ class Conditions:
         return {"camera": cam, "noise": u("noise"), "wind_mps": u("wind_mps"),
                 "distractors": int(rng.integers(int(lo), int(hi) + 1)),
                 "letter_height_m": u("letter_height_m"),
-                "scene": self.scene[int(rng.integers(len(self.scene)))]}
+                "scene": self.scene[int(rng.integers(len(self.scene)))], "station_threshold": self.station_threshold}

@@ -64,7 +64,7 @@ def _thumb(img: np.ndarray, bbox) -> bytes:
 
 def _watch(log: FlightLog, cond: dict, seed: int, keep: bool) -> tuple[Station, list]:
     _, reader = _models()
-    station = Station(reader, station="eval", source=f"trial-{seed}")
+    station = Station(reader, station="eval", source=f"trial-{seed}", threshold=cond["station_threshold"])
     cam = cond["camera"]
     t = log.t[0]
     for i, frame in enumerate(render_frames(log, cam, scene=cond["scene"], distractors=cond["distractors"],

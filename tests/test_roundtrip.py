@@ -1,5 +1,6 @@
 """The round-trip evaluation: seeded trials give the same figures on any number of workers; conditions parse strictly."""
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -53,6 +54,7 @@ def test_conditions_draw_cameras_within_their_ranges():
     ({"scene": ["moon"]}, "scene"),
     ({"wind": [0, 1]}, "unknown"),
     ({"width": 10}, "width"),
+    ({"station_threshold": 0}, "station_threshold"),
     ([1, 2], "object"),
 ])
 def test_bad_conditions_are_refused(tmp_path, bad, message):
@@ -88,3 +90,15 @@ def test_report_names_the_command_and_shows_every_stage(tmp_path):
         assert f"]({name})" in md
         img = cv2.imread(str(tmp_path / name))
         assert img is not None and img.shape[0] > 50 and img.std() > 5, name  # a real picture, not a blank
+
+
+def test_a_long_lens_station_reads_a_far_letter_with_the_threshold_its_conditions_set():
+    """Trial 10 of seed 1 through a 22 deg lens at 19.6 m (`datasets/conditions/probes/tele.json`): the LED
+    stands under the station's default threshold and nothing is read; the conditions' `station_threshold`
+    30 (what `watch --threshold` sets) reads the K."""
+    from reader.roundtrip import run_trial
+
+    tele = json.loads((Path(__file__).parent.parent / "datasets/conditions/probes/tele.json").read_text())
+    spec = {"index": 10, "seed": 1, "symbol": "K", "keep_images": False}
+    assert run_trial(dict(spec, conditions=tele))["read"] == "none"
+    assert run_trial(dict(spec, conditions=dict(tele, station_threshold=30)))["read"] == "K"
