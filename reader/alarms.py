@@ -116,6 +116,38 @@ class JsonlSink:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.known = {a.id for a in read_alarms(self.path)}
+        self._set_aside_torn_line()
+
+    def _set_aside_torn_line(self) -> None:
+        """A crash mid-write leaves a last line without its newline; the next alarm would be appended onto
+        it and both lost in one bad line. Move the fragment to `<log>.torn` (kept, never deleted) and cut the
+        log after its last whole line."""
+        if not self.path.exists() or self.path.stat().st_size == 0:
+            return
+        data = self.path.read_bytes()
+        if data.endswith(b"\n"):
+            return
+        cut = data.rfind(b"\n") + 1
+        try:
+            json.loads(data[cut:])
+        except ValueError:
+            pass
+        else:  # the whole alarm is there, only its newline is missing
+            with open(self.path, "ab") as f:
+                f.write(b"\n")
+                f.flush()
+                os.fsync(f.fileno())
+            return
+        torn = self.path.with_name(self.path.name + ".torn")
+        with open(torn, "ab") as f:
+            f.write(data[cut:] + b"\n")
+            f.flush()
+            os.fsync(f.fileno())
+        with open(self.path, "r+b") as f:
+            f.truncate(cut)
+            f.flush()
+            os.fsync(f.fileno())
+        print(f"{self.path}: a torn last line (a write cut short) was moved to {torn}", file=sys.stderr)
 
     def emit(self, alarm: Alarm) -> bool:
         """Write `alarm` unless its id is already in the file; returns whether it was written."""

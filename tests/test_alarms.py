@@ -49,6 +49,25 @@ def test_jsonl_sink_writes_each_alarm_once_even_after_a_restart(tmp_path):
     assert read_alarms(path) == [a]
 
 
+@pytest.mark.parametrize("cut", ["mid-alarm", "before its newline"])
+def test_an_alarm_log_torn_by_a_crash_takes_the_next_alarm_and_keeps_the_fragment(tmp_path, cut):
+    """A crash mid-write leaves the last line without its newline. The next alarm used to be appended onto
+    that fragment: one bad line, the new alarm lost in it, and every later start refused the log."""
+    path = tmp_path / "alarms.jsonl"
+    first, second, third = _alarm(t=1.0), _alarm(t=2.0), _alarm(t=3.0)
+    JsonlSink(path).emit(first)
+    whole = json.dumps(second.to_json())
+    with open(path, "a") as f:
+        f.write(whole[:40] if cut == "mid-alarm" else whole)
+    sink = JsonlSink(path)
+    assert sink.emit(third) is True
+    kept = [first, third] if cut == "mid-alarm" else [first, second, third]
+    assert read_alarms(path) == kept
+    assert JsonlSink(path).emit(third) is False  # and the log still opens, knowing every alarm in it
+    torn = tmp_path / "alarms.jsonl.torn"
+    assert (torn.read_text() == whole[:40] + "\n") if cut == "mid-alarm" else not torn.exists()
+
+
 @needs_mosquitto
 def test_alarm_reaches_a_subscriber_with_qos1(tmp_path):
     broker = Broker(tmp_path)
