@@ -125,7 +125,11 @@ def paper_protocol(recs, seed: int = 0, test_size: float = 0.4, n_jobs: int = 1,
     if len(set(labels[keep])) < 2:
         raise InputError("the paper protocol needs at least two symbols with >= 2 recordings each")
     X, y = feature_matrix([r for r, k in zip(recs, keep) if k]), labels[keep]
-    Xtr, Xte, ytr, yte = train_test_split(X, y, test_size=test_size, stratify=y, random_state=seed)
+    try:
+        Xtr, Xte, ytr, yte = train_test_split(X, y, test_size=test_size, stratify=y, random_state=seed)
+    except ValueError as e:  # too few recordings for every symbol to be on both sides
+        raise InputError(f"{len(y)} recordings of {len(set(y))} symbols cannot be split "
+                         f"{1 - test_size:.0%}/{test_size:.0%} by symbol: {e}") from None
     folds = int(min(5, np.unique(ytr, return_counts=True)[1].min()))
     if folds < 2:
         raise InputError("too few recordings per symbol for cross-validation")

@@ -231,8 +231,9 @@ def open_glove(spec: str, *, units: str = "raw", realtime: bool = True, flex_thr
         host, _, port_s = path.rpartition(":")
         try:
             port = int(port_s)
-        except ValueError:
-            raise InputError(f"{spec}: expected udp:HOST:PORT") from None
+            assert 0 <= port <= 65535
+        except (ValueError, AssertionError):
+            raise InputError(f"{spec}: expected udp:HOST:PORT with a port in 0..65535") from None
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             sock.bind((host or "127.0.0.1", port))

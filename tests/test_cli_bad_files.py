@@ -58,3 +58,71 @@ def test_bad_file_is_one_line_exit_2_and_no_output(bad, name):
     named = [str(v) for k, v in bad.items() if any(str(v) in a for a in args) and k != "out"]
     assert any(n in lines[0] or n.rsplit("/", 1)[-1] in lines[0] for n in named), lines[0]
     assert not bad["out"].exists() or not any(bad["out"].iterdir())
+
+
+@pytest.fixture
+def plan_and_log(tmp_path):
+    from painter.drones.sim import SimDrone
+    from painter.plan import plan_text
+
+    plan = plan_text("L")
+    plan.save(tmp_path / "plan.json")
+    SimDrone().fly(plan).save(tmp_path / "log.json")
+    return tmp_path / "plan.json", tmp_path / "log.json"
+
+
+def _one_line_exit_2(capsys, argv, *unchanged):
+    from reader.cli import main
+
+    before = [p.read_bytes() for p in unchanged]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "Traceback" not in err[0], err
+    assert [p.read_bytes() for p in unchanged] == before
+    return err[0]
+
+
+@pytest.mark.parametrize("extra, says", [
+    (["--wind", "nan"], "--wind must be a finite number"),
+    (["--wind", "1e6"], "--wind must be in 0..15"),
+    (["--seed", "-1"], "--seed must be >= 0"),
+])
+def test_a_bad_number_changes_no_flight_log(plan_and_log, capsys, extra, says):
+    """`fly --wind nan` once wrote a log of NaNs over the one already there."""
+    plan, log = plan_and_log
+    assert says in _one_line_exit_2(capsys, ["fly", "--plan", str(plan), "--backend", "sim", "--log", str(log), *extra],
+                                    plan, log)
+
+
+@pytest.mark.parametrize("argv", [
+    ["fly", "--plan", "{plan}", "--backend", "sim", "--log", "{plan}"],
+    ["plot", "--plan", "{plan}", "--out", "{plan}"],
+    ["render", "--log", "{log}", "--out", "{log}"],
+])
+def test_an_output_that_is_the_command_s_input_is_refused(plan_and_log, capsys, argv):
+    plan, log = plan_and_log
+    argv = [a.format(plan=plan, log=log) for a in argv]
+    assert "is also the command's input" in _one_line_exit_2(capsys, argv, plan, log)
+
+
+def test_a_model_named_json_is_refused_before_training(tmp_path, capsys):
+    """Its card is written as NAME.json: a model called m.json was overwritten by its own card."""
+    out = tmp_path / "m.json"
+    msg = _one_line_exit_2(capsys, ["gesture", "train", "--out", str(out), "--model", "rf", "--synthetic-users", "2",
+                                    "--letters", "SK"])
+    assert "card" in msg and not out.exists()
+
+
+def test_a_udp_glove_port_out_of_range_is_one_line(tmp_path, capsys):
+    msg = _one_line_exit_2(capsys, ["gesture", "record", "--glove", "udp:127.0.0.1:99999", "--letters", "S",
+                                    "--out", str(tmp_path / "rec")])
+    assert "0..65535" in msg
+
+
+def test_too_few_recordings_for_the_paper_split_is_one_line(tmp_path, capsys):
+    from painter.glove import write_recording
+    from painter.glovesim import synthetic_dataset
+
+    for i, r in enumerate(synthetic_dataset("SKOLJ", 2, 1, seed=0)):
+        write_recording(tmp_path / f"{r.label}_{i}.csv", r)
+    assert "cannot be split" in _one_line_exit_2(capsys, ["gesture", "paper", "--data", str(tmp_path)])

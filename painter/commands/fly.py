@@ -22,10 +22,14 @@ def add_backend_args(p) -> None:
     p.add_argument("--seed", type=int, default=0)
 
 
+MAX_WIND_MPS = 15.0
+
+
 def make_drone(args):
     """The drone the options name: a `SimDrone`, or a real backend (a context manager keeping the contract)."""
-    if args.wind < 0:
-        raise InputError("--wind must be >= 0")
+    if not 0 <= args.wind <= MAX_WIND_MPS:
+        raise InputError(f"--wind must be in 0..{MAX_WIND_MPS:g} m/s (a Crazyflie cannot hold a letter in more), "
+                         f"got {args.wind:g}")
     if args.backend == "sim":
         if args.uri or args.connect:
             raise InputError("--uri and --connect are for --backend crazyflie / mavlink")

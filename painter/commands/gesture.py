@@ -210,8 +210,10 @@ def cmd_train(args) -> int:
     from ..glove import load_folder
     from ..glovesim import synthetic_dataset, synthetic_non_gestures
 
-    if args.synthetic_users < 0:
-        raise InputError("--synthetic-users must be >= 0")
+    if args.synthetic_users < 0 or (args.negatives is not None and args.negatives < 0):
+        raise InputError("--synthetic-users and --negatives must be >= 0")
+    if not args.real_weight > 0:
+        raise InputError(f"--real-weight must be > 0, got {args.real_weight:g}")
     _positive("--per-user", args.per_user)
     _positive("--epochs", args.epochs)
     letters = _letters(args.letters)

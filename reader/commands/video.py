@@ -93,6 +93,8 @@ def cmd_composite(args) -> int:
     source = int(args.video) if args.video.isdigit() else args.video
     cap = open_video(source)
     fps = cap.get(cv2.CAP_PROP_FPS) or 30.0
+    if args.comet_s is not None and not args.comet_s > 0:
+        raise InputError(f"--comet-s must be > 0 seconds, got {args.comet_s:g}")
     comp = Compositor(args.mode, window_s=args.window, fps=fps, comet_s=args.comet_s, fill_gaps=args.fill_gaps)
     n, last_t = 0, None
     for t, frame in video_frames(cap, args.start, args.end, fps=fps, name=args.video):
