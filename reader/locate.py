@@ -62,7 +62,8 @@ def _erase_streaks(mask: np.ndarray) -> None:
             continue
         n = int(max(abs(x2 - x1), abs(y2 - y1))) + 1
         xs, ys = np.linspace(x1, x2, n).round().astype(int), np.linspace(y1, y2, n).round().astype(int)
-        half = float(np.median(dist[ys, xs]))  # the line's half width
+        # the line's half width (an all-lit frame has no dark pixel to measure from: the frame's size)
+        half = float(np.median(np.minimum(dist[ys, xs], max(H, W))))
         cv2.line(mask, (int(x1), int(y1)), (int(x2), int(y2)), 0, thickness=int(2 * half + 3))
 
 

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
+import pytest
 
 from reader import locate as L
 from reader import trainset as TS
@@ -148,3 +149,12 @@ def test_a_faint_lamp_beside_the_symbol_is_not_taken_in():
     lo, hi = pts.min(axis=0), pts.max(axis=0)
     assert x <= lo[0] + 3 and y <= lo[1] + 3 and x + w >= hi[0] - 3 and y + h >= hi[1] - 3
     assert y + h < 190  # the lamp's glow (from y 192 down) is left out
+
+
+@pytest.mark.parametrize("shape", [(16, 16), (1, 500), (1, 1)])
+def test_an_all_lit_or_tiny_image_is_read_as_nothing_painted(shape):
+    """An all-white frame has no dark pixel to measure a streak's width from (the distance transform is
+    infinite there): `read` once failed with an OverflowError."""
+    from reader.cnn import NONE, default_reader
+
+    assert default_reader().read(np.full(shape, 255, np.uint8)).symbol == NONE
