@@ -40,6 +40,8 @@ def build_parser() -> argparse.ArgumentParser:
 OUTPUTS = {"plan": ("out",), "plot": ("out",), "fly": ("log",), "render": ("out",), "composite": ("out",),
            "gesture train": ("out",), "gesture combine": ("out",), "gesture synth": ("out",),
            "train-reader": ("out",), "evaluate": ("report",), "demo": ("out",)}
+#: commands whose output is a folder (every other output is one file)
+FOLDER_OUTPUTS = ("gesture synth", "evaluate", "demo")
 #: commands whose output is a model with its JSON card written beside it (NAME.json)
 MODEL_OUTPUTS = ("gesture train", "gesture combine", "train-reader")
 
@@ -68,6 +70,8 @@ def check_arguments(command: str, args: argparse.Namespace) -> None:
             if out.resolve() in inputs:
                 raise InputError(f"--{key} {out} is also the command's input (--{inputs[out.resolve()]}); "
                                  "choose another path")
+            if command not in FOLDER_OUTPUTS and out.is_dir():
+                raise InputError(f"--{key} {out} is a folder; give the file to write")
             if command in MODEL_OUTPUTS and out.suffix.lower() == ".json":
                 raise InputError(f"--{key} {out}: the model's card is written beside it as NAME.json; "
                                  "give the model another suffix (.safetensors, .skops)")

@@ -28,10 +28,10 @@ from .station import Station
 def run_demo(text: str = "SOS", out="out", seed: int = 0, wind: float = 0.2, log=print) -> dict:
     t_start = time.time()
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     symbols = [s for s in tokenize(text) if s != " "]
     if not symbols:
         raise InputError("--text has nothing to paint")
+    out.mkdir(parents=True, exist_ok=True)
     rng = np.random.default_rng(seed)
     user = random_user(rng)
     gmodel = default_model()

@@ -18,7 +18,7 @@ from painter.drones.sim import SimDrone
 from painter.errors import InputError
 from painter.executor import Executor, TaskFailure
 from painter.gesture import REJECT
-from painter.glove import load_recording
+from painter.glove import label_from_name, load_recording
 from painter.glovesim import random_user, simulate_gesture
 from painter.glyphs import SYMBOLS
 from painter.plan import plan_text
@@ -148,6 +148,10 @@ def plan_trials(trials: int, letters: str, gestures: str, conditions: dict, nega
         files = sorted(folder.glob("*.csv")) if folder.is_dir() else []
         if not files:
             raise InputError(f"--gestures {gestures}: not 'synthetic' nor a folder of recordings")
+        unnamed = [f.name for f in files if label_from_name(f) is None]
+        if unnamed:
+            raise InputError(f"--gestures {gestures}: {unnamed[0]} is not named <letter>_<n>.csv (the label "
+                             f"comes from the name){f', nor are {len(unnamed) - 1} more' if len(unnamed) > 1 else ''}")
         for i in range(trials):
             specs.append({"index": i, "seed": seed, "recording": str(files[i % len(files)])})
     else:

@@ -126,3 +126,11 @@ def test_too_few_recordings_for_the_paper_split_is_one_line(tmp_path, capsys):
     for i, r in enumerate(synthetic_dataset("SKOLJ", 2, 1, seed=0)):
         write_recording(tmp_path / f"{r.label}_{i}.csv", r)
     assert "cannot be split" in _one_line_exit_2(capsys, ["gesture", "paper", "--data", str(tmp_path)])
+
+
+def test_a_folder_given_as_a_model_output_is_refused_before_training(tmp_path, capsys):
+    """train-reader trained, then failed to move its file onto the folder, and left NAME.tmp behind."""
+    (tmp_path / "adir").mkdir()
+    assert "is a folder" in _one_line_exit_2(capsys, ["train-reader", "--out", str(tmp_path / "adir"), "--samples",
+                                                      "1", "--epochs", "1", "--workers", "1"])
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["adir"]

@@ -102,3 +102,25 @@ def test_a_long_lens_station_reads_a_far_letter_with_the_threshold_its_condition
     spec = {"index": 10, "seed": 1, "symbol": "K", "keep_images": False}
     assert run_trial(dict(spec, conditions=tele))["read"] == "none"
     assert run_trial(dict(spec, conditions=dict(tele, station_threshold=30)))["read"] == "K"
+
+
+def test_a_gestures_folder_with_a_file_not_named_for_its_letter_is_refused_before_any_trial(tmp_path):
+    """Its label comes from the name: such a file once ran every trial and then failed in the summary."""
+    real = Path(__file__).parent.parent.parent / "shared/data/dronelight-glove/recordings"
+    if not real.is_dir():
+        pytest.skip("the shared glove recordings are not here")
+    (tmp_path / "s_1.csv").write_bytes((real / "s_1.csv").read_bytes())
+    (tmp_path / "notes.csv").write_bytes((real / "s_2.csv").read_bytes())
+    with pytest.raises(InputError, match="notes.csv is not named"):
+        plan_trials(2, "ALL", str(tmp_path), Conditions().to_json(), 0, 0, False)
+
+
+def test_evaluate_exits_1_when_every_task_failed(tmp_path, capsys):
+    """Letters 10 m tall leave the flight volume: every trial fails (twice), and the run must not look fine."""
+    from reader.cli import main
+
+    cond = tmp_path / "c.json"
+    cond.write_text(json.dumps(dict(SMALL, letter_height_m=[10, 10])))
+    assert main(["evaluate", "--trials", "1", "--negatives", "0", "--workers", "1", "--letters", "L",
+                 "--conditions", str(cond)]) == 1
+    assert "every one of the 1 tasks failed" in capsys.readouterr().err

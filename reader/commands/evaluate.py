@@ -51,4 +51,8 @@ def cmd_evaluate(args) -> int:
         info(f"{s['trials']} trials: gesture {s['gesture_accuracy']}, read {s['read_accuracy']}, "
              f"round trip {s['roundtrip_accuracy']}; {s['false_alarms']} false alarms in {s['negative_trials']}; "
              f"{s['tasks_run']} tasks ran, {s['tasks_failed']} failed")
+    if s["tasks_failed"] and s["tasks_failed"] >= s["tasks_run"]:
+        print(f"dronelight evaluate: every one of the {s['tasks_failed']} tasks failed (see the lines above)",
+              file=sys.stderr)
+        return 1
     return 0

@@ -8,6 +8,8 @@ from pathlib import Path
 from painter.commands import emit_json, info
 from painter.errors import InputError
 
+MAX_FPS, MAX_DISTRACTORS = 1000, 50
+
 SCENES = ("clear", "night", "city")
 MODES = ("lighten", "mean", "comet", "lighten-bg")
 
@@ -60,6 +62,8 @@ def cmd_render(args) -> int:
     over = {k: v for k, v in (("width", args.width), ("height", args.height), ("fps", args.fps)) if v is not None}
     if any(v <= 0 for v in over.values()) or args.distractors < 0 or args.noise < 0 or args.gain <= 0:
         raise InputError("--width, --height, --fps and --gain must be positive, --distractors and --noise >= 0")
+    if over.get("fps", 0) > MAX_FPS or args.distractors > MAX_DISTRACTORS:
+        raise InputError(f"--fps at most {MAX_FPS} and --distractors at most {MAX_DISTRACTORS}")
     cam = replace(cam, **over)
     if "fps" in over:
         cam = replace(cam, shutter_s=min(cam.shutter_s, 1.0 / cam.fps))
