@@ -114,18 +114,23 @@ def kinematics(t: np.ndarray, xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.linalg.norm(v, axis=1), np.linalg.norm(a, axis=1)
 
 
+def check_geofence(plan: FlightPlan, volume: dict, source: str = "plan", whose: str = "the") -> None:
+    """Raise `InputError` if any point of the plan lies outside `volume` ({"min": [x,y,z], "max": [...]})."""
+    lo, hi = np.asarray(volume["min"], float), np.asarray(volume["max"], float)
+    out = np.any((plan.xyz < lo - 1e-9) | (plan.xyz > hi + 1e-9), axis=1)
+    if out.any():
+        i = int(np.argmax(out))
+        raise InputError(f"{source}: the plan leaves {whose} flight volume {lo.tolist()}..{hi.tolist()} at "
+                         f"t={plan.t[i]:.2f}s, point {np.round(plan.xyz[i], 3).tolist()}; refusing to fly it")
+
+
 def validate(plan: FlightPlan, source: str = "plan") -> None:
     """Raise `InputError` if the plan leaves its flight volume or exceeds its limits anywhere."""
     if np.any(np.diff(plan.t) <= 0):
         raise InputError(f"{source}: times must increase strictly")
     if np.any(plan.rgb < 0) or np.any(plan.rgb > 1):
         raise InputError(f"{source}: LED colours must lie in 0..1")
-    lo, hi = np.asarray(plan.limits["volume"]["min"]), np.asarray(plan.limits["volume"]["max"])
-    out = np.any((plan.xyz < lo - 1e-9) | (plan.xyz > hi + 1e-9), axis=1)
-    if out.any():
-        i = int(np.argmax(out))
-        raise InputError(f"{source}: the plan leaves the flight volume {lo.tolist()}..{hi.tolist()} at "
-                         f"t={plan.t[i]:.2f}s, point {np.round(plan.xyz[i], 3).tolist()}; refusing to fly it")
+    check_geofence(plan, plan.limits["volume"], source)
     speed, acc = kinematics(plan.t, plan.xyz)
     tol = 1 + LIMIT_TOLERANCE
     if speed.max() > plan.limits["v_max"] * tol:

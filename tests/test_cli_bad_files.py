@@ -134,3 +134,23 @@ def test_a_folder_given_as_a_model_output_is_refused_before_training(tmp_path, c
     assert "is a folder" in _one_line_exit_2(capsys, ["train-reader", "--out", str(tmp_path / "adir"), "--samples",
                                                       "1", "--epochs", "1", "--workers", "1"])
     assert sorted(p.name for p in tmp_path.iterdir()) == ["adir"]
+
+
+def test_fly_keeps_the_site_geofence_whatever_volume_the_plan_declares(tmp_path, capsys):
+    """A plan file that declares its own volume of +-100 m passed its own check and flew 50 m out."""
+    import json
+
+    from painter.plan import plan_text
+    from reader.cli import main
+
+    d = plan_text("L").to_json()
+    d["xyz"] = [[x + 50.0, y, z] for x, y, z in d["xyz"]]
+    d["limits"]["volume"] = {"min": [-100, -100, -100], "max": [100, 100, 100]}
+    plan, log = tmp_path / "far.json", tmp_path / "log.json"
+    plan.write_text(json.dumps(d))
+    assert "this site's flight volume" in _one_line_exit_2(
+        capsys, ["fly", "--plan", str(plan), "--backend", "sim", "--log", str(log)], plan)
+    assert not log.exists()
+    # a site that really is that big says so
+    assert main(["fly", "--plan", str(plan), "--backend", "sim", "--log", str(log), "--volume=40,-5,0,60,5,5"]) == 0
+    assert log.exists()

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..errors import InputError
-from . import emit_json, info
+from . import emit_json, info, parse_floats
 
 BACKENDS = ("sim", "crazyflie", "mavlink")
 
@@ -23,6 +23,17 @@ def add_backend_args(p) -> None:
 
 
 MAX_WIND_MPS = 15.0
+
+
+def site_volume(spec: str | None) -> dict:
+    """The geofence `--volume` names, or the planner's default flight volume."""
+    from ..plan import DEFAULT_VOLUME, check_limits
+
+    if spec is None:
+        return DEFAULT_VOLUME
+    v = parse_floats(spec, 6, "--volume")
+    return check_limits({"v_max": 1, "a_max": 1, "volume": {"min": list(v[:3]), "max": list(v[3:])}},
+                        "--volume")["volume"]
 
 
 def make_drone(args):
@@ -64,6 +75,9 @@ def register(sub) -> None:
     p = sub.add_parser("fly", help="fly a plan on a drone backend and log what was flown")
     p.add_argument("--plan", required=True, type=Path, help="plan JSON (from `dronelight plan`)")
     p.add_argument("--log", required=True, type=Path, help="output flight log JSON")
+    p.add_argument("--volume", default=None,
+                   help="this site's flight volume (geofence) XMIN,YMIN,ZMIN,XMAX,YMAX,ZMAX in metres: a plan "
+                        "with any point outside is refused, whatever volume it declares (default the planner's 5 m box)")
     add_backend_args(p)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_fly)
@@ -71,9 +85,11 @@ def register(sub) -> None:
 
 def cmd_fly(args) -> int:
     from ..drones import flight_metrics
-    from ..plan import FlightPlan
+    from ..plan import FlightPlan, check_geofence
 
     plan = FlightPlan.load(args.plan)
+    # the plan's own limits say where it was planned to stay; the geofence of the site is the flyer's
+    check_geofence(plan, site_volume(args.volume), str(args.plan), "this site's")
     drone = make_drone(args)
     log, lost = fly_with(drone, plan)
     log.save(args.log)
