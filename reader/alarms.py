@@ -276,6 +276,8 @@ def parse_hostport(text: str, default_port: int = 1883) -> tuple[str, int]:
     """`HOST:PORT` (or `HOST`) to (host, port)."""
     host, _, port = text.rpartition(":") if ":" in text else (text, "", str(default_port))
     try:
-        return host or "127.0.0.1", int(port)
-    except ValueError:
-        raise InputError(f"--mqtt must be HOST:PORT, got {text!r}") from None
+        port_n = int(port)
+        assert 1 <= port_n <= 65535
+    except (ValueError, AssertionError):
+        raise InputError(f"--mqtt must be HOST:PORT with a port in 1..65535, got {text!r}") from None
+    return host or "127.0.0.1", port_n

@@ -154,3 +154,25 @@ def test_fly_keeps_the_site_geofence_whatever_volume_the_plan_declares(tmp_path,
     # a site that really is that big says so
     assert main(["fly", "--plan", str(plan), "--backend", "sim", "--log", str(log), "--volume=40,-5,0,60,5,5"]) == 0
     assert log.exists()
+
+
+def test_synth_into_a_folder_of_recordings_is_refused_and_changes_nothing(tmp_path, capsys):
+    """It replaced K_1.csv, S_1.csv and manifest.json and left the other files, now described by nothing."""
+    from reader.cli import main
+
+    out = tmp_path / "syn"
+    assert main(["gesture", "synth", "--letters", "SKOLJ", "--users", "1", "--per-user", "1", "--out", str(out)]) == 0
+    capsys.readouterr()
+    files = sorted(out.iterdir())
+    assert "already holds recordings" in _one_line_exit_2(
+        capsys, ["gesture", "synth", "--letters", "SK", "--users", "1", "--per-user", "1", "--out", str(out)], *files)
+    assert sorted(out.iterdir()) == files
+
+
+@pytest.mark.parametrize("spec", ["127.0.0.1:99999", "127.0.0.1:0", "127.0.0.1:port"])
+def test_a_bad_mqtt_port_is_refused_by_the_station(tmp_path, capsys, spec):
+    from reader.alarms import parse_hostport
+    from painter.errors import InputError
+
+    with pytest.raises(InputError, match="1..65535"):
+        parse_hostport(spec)

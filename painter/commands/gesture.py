@@ -175,7 +175,7 @@ def synth_user(spec: dict) -> tuple[dict, list]:
 def cmd_synth(args) -> int:
     import json
 
-    from ..executor import from_args
+    from ..executor import from_args, parse_spec
     from ..fileio import atomic_write_text
     from ..glove import write_recording
 
@@ -183,6 +183,10 @@ def cmd_synth(args) -> int:
     _positive("--per-user", args.per_user)
     _positive("--workers", args.workers)
     letters = _letters(args.letters)
+    if args.out.is_dir() and (any(args.out.glob("*.csv")) or (args.out / "manifest.json").exists()):
+        raise InputError(f"--out {args.out} already holds recordings or a manifest; give a new or empty folder "
+                         "(writing into it would replace some files and leave others the manifest does not describe)")
+    parse_spec(args.executor)  # a bad --executor is refused before the folder is made
     args.out.mkdir(parents=True, exist_ok=True)
     counter = {s: 0 for s in letters}
     users = []
