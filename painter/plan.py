@@ -69,8 +69,9 @@ class FlightPlan:
         if not (len(t) == len(xyz) == len(rgb)) or len(t) < 2:
             raise InputError(f"{source}: t, xyz and rgb must have the same length (>= 2)")
         limits = check_limits(d["limits"], source)
-        plan = cls(t=t, xyz=xyz, rgb=rgb, text=str(d["text"]), limits=limits,
-                   chars=tuple(d.get("chars") or ()))
+        if not isinstance(d["text"], str):
+            raise InputError(f"{source}: text must be a string, got {d['text']!r}")
+        plan = cls(t=t, xyz=xyz, rgb=rgb, text=d["text"], limits=limits, chars=_check_chars(d.get("chars"), source))
         validate(plan, source)
         return plan
 
@@ -80,6 +81,21 @@ class FlightPlan:
     @classmethod
     def load(cls, path) -> "FlightPlan":
         return cls.from_json(read_json(path, "flight plan"), source=str(path))
+
+
+def _check_chars(chars, source: str) -> tuple:
+    """The plan's characters: objects with a symbol and the painting times t0 <= t1."""
+    if chars is None:
+        return ()
+    if not isinstance(chars, list):
+        raise InputError(f"{source}: chars must be a list of {{symbol, t0, t1}}")
+    for i, c in enumerate(chars):
+        ok = isinstance(c, dict) and isinstance(c.get("symbol"), str) and all(
+            isinstance(c.get(k), (int, float)) and not isinstance(c.get(k), bool) and np.isfinite(c[k])
+            for k in ("t0", "t1"))
+        if not ok or c["t0"] > c["t1"]:
+            raise InputError(f"{source}: chars[{i}] must be {{symbol: str, t0: number, t1: number >= t0}}")
+    return tuple(chars)
 
 
 def check_limits(limits, source: str = "plan") -> dict:

@@ -133,7 +133,10 @@ class Reader:
         try:
             net.load_state_dict(state)
         except RuntimeError as e:
-            raise InputError(f"{path}: weights do not fit the reader network: {str(e).splitlines()[0]}") from None
+            lines = [ln.strip() for ln in str(e).splitlines() if ln.strip()]
+            detail = lines[1] if len(lines) > 1 else lines[0] if lines else ""
+            raise InputError(f"{path}: not a reader model: its weights do not fit the reader network "
+                             f"({detail[:160].rstrip('.')}...)") from None
         try:
             gamma = float(meta.get("crop_aspect_gamma", 0.0))  # models from before it was recorded: square crops
         except ValueError:

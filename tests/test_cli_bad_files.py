@@ -176,3 +176,35 @@ def test_a_bad_mqtt_port_is_refused_by_the_station(tmp_path, capsys, spec):
 
     with pytest.raises(InputError, match="1..65535"):
         parse_hostport(spec)
+
+
+@pytest.mark.parametrize("change, says", [
+    ({"text": None}, "text must be a string"),
+    ({"chars": [{"symbol": "L"}]}, "chars[0]"),
+    ({"chars": [{"symbol": "L", "t0": 2.0, "t1": 1.0}]}, "chars[0]"),
+])
+def test_a_plan_with_mistyped_fields_is_refused(tmp_path, change, says):
+    """A plan with "text": null flew as 'None'; characters without times passed."""
+    import json
+
+    from painter.errors import InputError
+    from painter.plan import FlightPlan, plan_text
+
+    p = tmp_path / "p.json"
+    p.write_text(json.dumps(dict(plan_text("L").to_json(), **change)))
+    with pytest.raises(InputError, match=says.replace("[", r"\[").replace("]", r"\]")):
+        FlightPlan.load(p)
+
+
+def test_sitl_start_must_be_finite_and_above_ground(capsys):
+    for start, says in (("nan,0,0", "finite numbers"), ("0,0,-100", "z >= 0")):
+        assert says in _one_line_exit_2(capsys, ["sitl", "crazyflie", "--start", start])
+
+
+def test_a_gesture_model_given_to_the_reader_is_one_clear_line(capsys):
+    from pathlib import Path
+
+    model = Path(__file__).parent.parent / "models" / "gesture.safetensors"
+    img = Path(__file__).parent.parent / "models"  # any path: the model is refused first
+    msg = _one_line_exit_2(capsys, ["read", "--model", str(model), str(img / "reader.json")])
+    assert "not a reader model" in msg and msg.endswith(")")

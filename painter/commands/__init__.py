@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import math
 import sys
 
 
@@ -22,6 +23,6 @@ def parse_floats(text: str, n: int, name: str) -> tuple:
         vals = tuple(float(v) for v in text.split(","))
     except ValueError:
         raise InputError(f"{name} must be {n} comma-separated numbers, got {text!r}") from None
-    if len(vals) != n:
-        raise InputError(f"{name} must be {n} comma-separated numbers, got {text!r}")
+    if len(vals) != n or not all(math.isfinite(v) for v in vals):
+        raise InputError(f"{name} must be {n} comma-separated finite numbers, got {text!r}")
     return vals

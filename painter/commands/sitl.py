@@ -41,6 +41,8 @@ def cmd_sitl(args) -> int:
     if args.duration is not None and args.duration <= 0:
         raise InputError("--duration must be > 0")
     start = parse_floats(args.start, 3, "--start")
+    if start[2] < 0:
+        raise InputError(f"--start: the vehicle stands on or above the ground (z >= 0), got z = {start[2]:g}")
     if args.vehicle == "crazyflie":
         from ..drones.loopback_crazyflie import LoopbackCrazyflie
         try:
