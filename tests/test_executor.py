@@ -168,7 +168,7 @@ def test_evaluate_is_identical_on_one_process_two_workers_and_ray(local2, ray_ex
 def test_evaluate_counts_a_trial_that_failed(tmp_path):
     from reader.roundtrip import evaluate
 
-    (tmp_path / "garbled.csv").write_text("not,an\nimu,recording\n")
+    (tmp_path / "s_1.csv").write_text("not,an\nimu,recording\n")  # named for its letter, garbled inside
     res = evaluate(trials=1, gestures=str(tmp_path), conditions=TINY, seed=6, progress=False)
     s = res["summary"]
     assert (s["tasks_run"], s["tasks_failed"], s["trials"]) == (1, 1, 0)
