@@ -208,3 +208,10 @@ def test_a_gesture_model_given_to_the_reader_is_one_clear_line(capsys):
     img = Path(__file__).parent.parent / "models"  # any path: the model is refused first
     msg = _one_line_exit_2(capsys, ["read", "--model", str(model), str(img / "reader.json")])
     assert "not a reader model" in msg and msg.endswith(")")
+
+
+def test_synth_with_no_letters_is_refused_before_making_its_folder(tmp_path, capsys):
+    out = tmp_path / "none"
+    assert "names no symbol" in _one_line_exit_2(capsys, ["gesture", "synth", "--letters", "", "--users", "1",
+                                                          "--per-user", "1", "--out", str(out)])
+    assert not out.exists()

@@ -15,6 +15,8 @@ def _letters(text: str) -> list[str]:
     if text.upper() == "ALL":
         return list(G.SYMBOLS)
     out = list(text.upper())
+    if not out:
+        raise InputError("--letters names no symbol (give letters and digits, or ALL)")
     for ch in out:
         if ch not in G.LETTERS and ch not in G.DIGITS:
             raise InputError(f"--letters: {ch!r} is not a letter or digit (or use ALL)")
