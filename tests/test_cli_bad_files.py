@@ -215,3 +215,11 @@ def test_synth_with_no_letters_is_refused_before_making_its_folder(tmp_path, cap
     assert "names no symbol" in _one_line_exit_2(capsys, ["gesture", "synth", "--letters", "", "--users", "1",
                                                           "--per-user", "1", "--out", str(out)])
     assert not out.exists()
+
+
+def test_paint_refuses_a_letter_size_that_could_never_fit_before_opening_anything(tmp_path, capsys):
+    """--height 100: every gesture was recognised, none could be planned, and paint exited 0."""
+    logs = tmp_path / "logs"
+    msg = _one_line_exit_2(capsys, ["paint", "--glove", f"replay:{tmp_path}", "--backend", "sim", "--height", "100",
+                                    "--log-dir", str(logs)])
+    assert "no letter fits" in msg and not logs.exists()

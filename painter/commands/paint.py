@@ -93,6 +93,10 @@ def cmd_paint(args) -> int:
     for name, v in (("height", args.height), ("base", args.base)):
         if not v > 0:
             raise InputError(f"--{name} must be > 0, got {v}")
+    try:  # the widest letter at this size must fit the flight volume, or no gesture could ever be flown
+        plan_text("W", height=args.height, base=args.base)
+    except InputError as e:
+        raise InputError(f"--height {args.height:g} --base {args.base:g}: no letter fits: {e}") from None
     drone = make_drone(args)  # option errors before anything opens
     model = GestureModel.load(args.model) if args.model else default_model()
     source = open_source(args.glove, args.realtime)
