@@ -223,3 +223,17 @@ def test_paint_refuses_a_letter_size_that_could_never_fit_before_opening_anythin
     msg = _one_line_exit_2(capsys, ["paint", "--glove", f"replay:{tmp_path}", "--backend", "sim", "--height", "100",
                                     "--log-dir", str(logs)])
     assert "no letter fits" in msg and not logs.exists()
+
+
+def test_a_torn_png_is_one_line_even_though_libpng_complains(tmp_path):
+    """libpng writes "libpng error: Read Error" to the process's stderr itself, before our one line."""
+    import cv2
+    import numpy as np
+
+    ok, buf = cv2.imencode(".png", np.random.default_rng(0).integers(0, 255, (200, 300, 3), dtype=np.uint8))
+    torn = tmp_path / "torn.png"
+    torn.write_bytes(buf.tobytes()[: len(buf) // 2])
+    p = subprocess.run([sys.executable, "-m", "reader.cli", "read", str(torn)], capture_output=True, text=True,
+                       timeout=120)
+    assert p.returncode == 2
+    assert p.stderr.strip().splitlines() == [f"dronelight read: error: {torn}: not a readable image"], p.stderr

@@ -1,7 +1,9 @@
 """`dronelight read`, `watch`, `train-reader`: the reader CNN and the camera station."""
 from __future__ import annotations
 
+import contextlib
 import json
+import os
 import shlex
 import sys
 import time
@@ -60,13 +62,29 @@ def _reader(path):
 
 
 
+@contextlib.contextmanager
+def _c_stderr_silenced():
+    """Send what C libraries write to file descriptor 2 to /dev/null for the duration."""
+    sys.stderr.flush()
+    saved = os.dup(2)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 2)
+        yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+        os.close(devnull)
+
+
 def cmd_read(args) -> int:
     import cv2
 
     reader = _reader(args.model)
     out = []
     for p in args.images:
-        img = cv2.imread(str(p), cv2.IMREAD_COLOR)
+        with _c_stderr_silenced():  # libpng prints its own "Read Error" for a torn file; ours says it once
+            img = cv2.imread(str(p), cv2.IMREAD_COLOR)
         if img is None:
             raise InputError(f"{p}: not a readable image")
         out.append(dict(reader.read(img).to_json(), image=str(p)))
