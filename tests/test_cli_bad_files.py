@@ -237,3 +237,14 @@ def test_a_torn_png_is_one_line_even_though_libpng_complains(tmp_path):
                        timeout=120)
     assert p.returncode == 2
     assert p.stderr.strip().splitlines() == [f"dronelight read: error: {torn}: not a readable image"], p.stderr
+
+
+def test_record_from_a_garbled_replay_says_so_and_leaves_no_empty_folder(tmp_path, capsys):
+    from reader.cli import main
+
+    garbled = tmp_path / "garbled.csv"
+    garbled.write_text("garbage\nmore,garbage\n1,2\n")
+    out = tmp_path / "rec"
+    assert main(["gesture", "record", "--glove", f"replay:{garbled}", "--letters", "S", "--out", str(out)]) == 1
+    assert "after 3 garbled lines" in capsys.readouterr().err
+    assert not out.exists()

@@ -316,6 +316,7 @@ def cmd_record(args) -> int:
     saved = []
     with open_glove(args.glove, units=args.units, flex_threshold=args.flex_threshold,
                     idle_timeout_s=args.idle_timeout) as glove:
+        created = not args.out.exists()
         args.out.mkdir(parents=True, exist_ok=True)  # only once the glove is open: a bad source changes nothing
         gestures = iter(glove.gestures())
         for k, sym in enumerate(todo):
@@ -332,7 +333,11 @@ def cmd_record(args) -> int:
     if args.json:
         emit_json({"recorded": saved, "missing": missing, "garbled_lines": stats.get("garbled", 0)})
     if missing:
-        print(f"dronelight gesture record: the glove went silent; {len(missing)} of {len(todo)} not recorded "
+        garbled = stats.get("garbled", 0)
+        why = f" after {garbled} garbled line{'s' * (garbled != 1)}" if garbled else ""
+        if created and not saved and not any(args.out.iterdir()):
+            args.out.rmdir()  # made for this recording, and nothing came: leave no empty folder behind
+        print(f"dronelight gesture record: the glove went silent{why}; {len(missing)} of {len(todo)} not recorded "
               f"({''.join(missing)})", file=sys.stderr)
         return 1
     return 0
