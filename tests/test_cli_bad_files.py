@@ -2,6 +2,7 @@
 leaves no output behind."""
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -202,8 +203,6 @@ def test_sitl_start_must_be_finite_and_above_ground(capsys):
 
 
 def test_a_gesture_model_given_to_the_reader_is_one_clear_line(capsys):
-    from pathlib import Path
-
     model = Path(__file__).parent.parent / "models" / "gesture.safetensors"
     img = Path(__file__).parent.parent / "models"  # any path: the model is refused first
     msg = _one_line_exit_2(capsys, ["read", "--model", str(model), str(img / "reader.json")])
@@ -248,3 +247,39 @@ def test_record_from_a_garbled_replay_says_so_and_leaves_no_empty_folder(tmp_pat
     assert main(["gesture", "record", "--glove", f"replay:{garbled}", "--letters", "S", "--out", str(out)]) == 1
     assert "after 3 garbled lines" in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_train_names_the_model_kind_by_its_file_and_refuses_a_mismatch(tmp_path, capsys):
+    """`--out me/gesture.safetensors` without --model used to write a random forest (skops) under that name."""
+    from painter.gesture import GestureModel
+    from reader.cli import main
+
+    assert "not written as .safetensors" in _one_line_exit_2(
+        capsys, ["gesture", "train", "--out", str(tmp_path / "m.safetensors"), "--model", "rf",
+                 "--synthetic-users", "2", "--letters", "SK"])
+    assert main(["gesture", "train", "--out", str(tmp_path / "g.safetensors"), "--synthetic-users", "3",
+                 "--letters", "SK", "--epochs", "1", "--negatives", "8"]) == 0
+    assert GestureModel.load(tmp_path / "g.safetensors").kind == "strong"
+
+
+def test_small_range_mistakes_are_one_line(tmp_path, capsys):
+    import numpy as np
+
+    from reader.render import write_video
+
+    video = tmp_path / "dark.mp4"
+    write_video((np.zeros((64, 96, 3), np.uint8) for _ in range(5)), video, 10.0)
+    for argv, says in (
+            (["gesture", "record", "--glove", f"replay:{tmp_path}", "--letters", "S", "--out", str(tmp_path / "r"),
+              "--idle-timeout", "-1"], "--idle-timeout must be > 0"),
+            (["composite", str(video), "--out", str(tmp_path / "c.png"), "--start", "-5"], "--start must be >= 0")):
+        assert says in _one_line_exit_2(capsys, argv)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["dark.mp4"]
+
+
+def test_paint_that_cannot_reach_its_drone_leaves_no_log_folder(tmp_path, capsys, udp_port):
+    logs = tmp_path / "logs"
+    real = Path(__file__).parent.parent.parent / "shared/data/dronelight-glove/recordings"
+    msg = _one_line_exit_2(capsys, ["paint", "--glove", f"replay:{real}", "--backend", "crazyflie", "--uri",
+                                    f"udp://127.0.0.1:{udp_port}", "--log-dir", str(logs), "--max-gestures", "1"])
+    assert "cannot connect" in msg and not logs.exists()

@@ -64,7 +64,9 @@ def register(sub) -> None:
     p.add_argument("--negatives", type=int, default=None,
                    help="simulated non-gestures (default: a quarter of the simulated gestures, at least 100)")
     p.add_argument("--letters", default="SKOLJ", help="symbols: letters/digits, or ALL")
-    p.add_argument("--model", default="rf", choices=["rf", "strong"])
+    p.add_argument("--model", default=None, choices=["rf", "strong"],
+                   help="rf (the paper's random forest) or strong (the CNN); default from --out: .safetensors "
+                        "means strong, anything else rf")
     p.add_argument("--epochs", type=int, default=20, help="strong model: training epochs")
     p.add_argument("--real-weight", type=float, default=10.0, help="strong model: weight of a real recording")
     p.add_argument("--seed", type=int, default=0)
@@ -220,6 +222,12 @@ def cmd_train(args) -> int:
         raise InputError("--synthetic-users and --negatives must be >= 0")
     if not args.real_weight > 0:
         raise InputError(f"--real-weight must be > 0, got {args.real_weight:g}")
+    if args.model is None:
+        args.model = "strong" if args.out.suffix.lower() == ".safetensors" else "rf"
+    wrong = {"rf": ".safetensors", "strong": ".skops"}.get(args.model)
+    if wrong and args.out.suffix.lower() == wrong:
+        raise InputError(f"--out {args.out}: a {args.model} model is not written as {wrong} "
+                         f"(use {'.skops' if args.model == 'rf' else '.safetensors'})")
     _positive("--per-user", args.per_user)
     _positive("--epochs", args.epochs)
     letters = _letters(args.letters)
@@ -311,6 +319,8 @@ def cmd_record(args) -> int:
     from ..glovesource import open_glove
 
     _positive("--times", args.times)
+    if not args.idle_timeout > 0:
+        raise InputError(f"--idle-timeout must be > 0 s, got {args.idle_timeout:g}")
     symbols = _letters(args.letters)
     todo = [s for s in symbols for _ in range(args.times)]
     saved = []

@@ -100,8 +100,6 @@ def cmd_paint(args) -> int:
     drone = make_drone(args)  # option errors before anything opens
     model = GestureModel.load(args.model) if args.model else default_model()
     source = open_source(args.glove, args.realtime)
-    if args.log_dir is not None:
-        args.log_dir.mkdir(parents=True, exist_ok=True)
     summary = {"gestures": 0, "recognised": [], "rejected": 0, "flights": 0, "flown": []}
     todo: queue.Queue = queue.Queue()
     stop = threading.Event()
@@ -112,6 +110,8 @@ def cmd_paint(args) -> int:
         if real:
             drone.connect()
             info(f"connected to the {drone.name}")
+        if args.log_dir is not None:  # once the drone is there: a drone that cannot connect leaves nothing
+            args.log_dir.mkdir(parents=True, exist_ok=True)
         reader.start()
         while True:
             item = todo.get()

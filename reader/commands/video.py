@@ -90,6 +90,8 @@ def cmd_composite(args) -> int:
 
     from ..composite import Compositor, open_video, video_frames
 
+    if args.start < 0:
+        raise InputError(f"--start must be >= 0 s, got {args.start:g}")
     if args.end is not None and args.end < args.start:
         raise InputError(f"--end {args.end} is before --start {args.start}")
     if args.out.suffix.lower() not in (".png", ".jpg", ".jpeg"):
