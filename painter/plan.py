@@ -111,16 +111,20 @@ def check_limits(limits, source: str = "plan") -> dict:
         if not (np.isfinite(v) and v > 0):
             raise InputError(f"{source}: limits.{k} must be a positive number, got {limits[k]!r}")
         out[k] = v
-    vol = limits.get("volume", DEFAULT_VOLUME)
+    out["volume"] = check_volume(limits.get("volume", DEFAULT_VOLUME), source)
+    return out
+
+
+def check_volume(vol, source: str = "plan", name: str = "limits.volume") -> dict:
+    """Validate a flight volume {"min": [x,y,z], "max": [x,y,z]} (max above min on every axis)."""
     try:
         lo, hi = np.asarray(vol["min"], float), np.asarray(vol["max"], float)
         assert lo.shape == hi.shape == (3,) and np.all(np.isfinite(lo)) and np.all(np.isfinite(hi))
     except (KeyError, TypeError, ValueError, AssertionError):
-        raise InputError(f"{source}: limits.volume must be {{'min': [x,y,z], 'max': [x,y,z]}}") from None
+        raise InputError(f"{source}: {name} must be {{'min': [x,y,z], 'max': [x,y,z]}}") from None
     if np.any(hi <= lo):
-        raise InputError(f"{source}: limits.volume max must be above min on every axis")
-    out["volume"] = {"min": lo.tolist(), "max": hi.tolist()}
-    return out
+        raise InputError(f"{source}: {name} max must be above min on every axis")
+    return {"min": lo.tolist(), "max": hi.tolist()}
 
 
 def kinematics(t: np.ndarray, xyz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

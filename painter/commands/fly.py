@@ -27,13 +27,12 @@ MAX_WIND_MPS = 15.0
 
 def site_volume(spec: str | None) -> dict:
     """The geofence `--volume` names, or the planner's default flight volume."""
-    from ..plan import DEFAULT_VOLUME, check_limits
+    from ..plan import DEFAULT_VOLUME, check_volume
 
     if spec is None:
         return DEFAULT_VOLUME
     v = parse_floats(spec, 6, "--volume")
-    return check_limits({"v_max": 1, "a_max": 1, "volume": {"min": list(v[:3]), "max": list(v[3:])}},
-                        "--volume")["volume"]
+    return check_volume({"min": list(v[:3]), "max": list(v[3:])}, "--volume", "the volume")
 
 
 def make_drone(args):
