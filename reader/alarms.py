@@ -109,6 +109,14 @@ def read_alarms(path) -> list[Alarm]:
     return out
 
 
+def _append_synced(path: Path, data: bytes) -> None:
+    """Append `data` to `path` and fsync it before returning."""
+    with open(path, "ab") as f:
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
+
+
 class JsonlSink:
     """Append alarms to a JSONL file, one per line, fsynced before anyone else hears of them."""
 
@@ -133,16 +141,10 @@ class JsonlSink:
         except ValueError:
             pass
         else:  # the whole alarm is there, only its newline is missing
-            with open(self.path, "ab") as f:
-                f.write(b"\n")
-                f.flush()
-                os.fsync(f.fileno())
+            _append_synced(self.path, b"\n")
             return
         torn = self.path.with_name(self.path.name + ".torn")
-        with open(torn, "ab") as f:
-            f.write(data[cut:] + b"\n")
-            f.flush()
-            os.fsync(f.fileno())
+        _append_synced(torn, data[cut:] + b"\n")
         with open(self.path, "r+b") as f:
             f.truncate(cut)
             f.flush()
@@ -153,11 +155,7 @@ class JsonlSink:
         """Write `alarm` unless its id is already in the file; returns whether it was written."""
         if alarm.id in self.known:
             return False
-        line = json.dumps(alarm.to_json()) + "\n"
-        with open(self.path, "a", encoding="utf-8") as f:
-            f.write(line)
-            f.flush()
-            os.fsync(f.fileno())
+        _append_synced(self.path, (json.dumps(alarm.to_json()) + "\n").encode("utf-8"))
         self.known.add(alarm.id)
         return True
 
