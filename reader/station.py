@@ -294,21 +294,25 @@ class Station:
             if self.message is not None and not self.message.chars:
                 self.message = None
 
+    def _still_spot(self, x: float, y: float, t: float | None = None) -> list | None:
+        """The first remembered spot within STILL_SPOT_PX of (x, y) (and, given `t`, seen within
+        STILL_SPOT_GAP_S of it), or None."""
+        return next((sp for sp in self.still_spots if np.hypot(x - sp[0], y - sp[1]) < STILL_SPOT_PX
+                     and (t is None or t - sp[3] < STILL_SPOT_GAP_S)), None)
+
     def _still_before(self, t: float, x: float, y: float) -> float:
         """Seconds a light shone unmoved at (x, y) in its flickers before now (0 if none lately)."""
-        for sx, sy, secs, last in self.still_spots:
-            if t - last < STILL_SPOT_GAP_S and np.hypot(x - sx, y - sy) < STILL_SPOT_PX:
-                return secs
-        return 0.0
+        sp = self._still_spot(x, y, t)
+        return sp[2] if sp is not None else 0.0
 
     def _went_out_still(self, tr: Track) -> None:
         """Remember where a light went out without having moved: a flickering lamp lights there again."""
         x, y = tr.xy[0]
-        for sp in self.still_spots:
-            if np.hypot(x - sp[0], y - sp[1]) < STILL_SPOT_PX:
-                sp[2], sp[3] = max(sp[2], tr.still_s + tr.on_s), tr.t1
-                return
-        self.still_spots.append([x, y, tr.still_s + tr.on_s, tr.t1])
+        sp = self._still_spot(x, y)
+        if sp is None:
+            self.still_spots.append([x, y, tr.still_s + tr.on_s, tr.t1])
+        else:
+            sp[2], sp[3] = max(sp[2], tr.still_s + tr.on_s), tr.t1
 
     def _on_s_needed(self, tr: Track) -> float:
         """How long a light must shine to count as painting: `min_on_s` beside the character being painted
