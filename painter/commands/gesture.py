@@ -23,6 +23,10 @@ def _letters(text: str) -> list[str]:
     return out
 
 
+#: the file each model kind is written as
+MODEL_SUFFIX = {"rf": ".skops", "strong": ".safetensors"}
+
+
 def _letters_name(letters) -> str:
     """How a card names a list of symbols: the letters, or ALL for the whole glyph library."""
     return "".join(letters) if len(letters) < len(G.SYMBOLS) else "ALL"
@@ -222,12 +226,13 @@ def cmd_train(args) -> int:
         raise InputError("--synthetic-users and --negatives must be >= 0")
     if not args.real_weight > 0:
         raise InputError(f"--real-weight must be > 0, got {args.real_weight:g}")
+    suffix = args.out.suffix.lower()
     if args.model is None:
-        args.model = "strong" if args.out.suffix.lower() == ".safetensors" else "rf"
-    wrong = {"rf": ".safetensors", "strong": ".skops"}.get(args.model)
-    if wrong and args.out.suffix.lower() == wrong:
-        raise InputError(f"--out {args.out}: a {args.model} model is not written as {wrong} "
-                         f"(use {'.skops' if args.model == 'rf' else '.safetensors'})")
+        args.model = "strong" if suffix == ".safetensors" else "rf"
+    for kind, its in MODEL_SUFFIX.items():
+        if kind != args.model and suffix == its:
+            raise InputError(f"--out {args.out}: a {args.model} model is not written as {its} "
+                             f"(use {MODEL_SUFFIX[args.model]})")
     _positive("--per-user", args.per_user)
     _positive("--epochs", args.epochs)
     letters = _letters(args.letters)
