@@ -109,6 +109,19 @@ def test_a_doubtful_light_just_before_the_painting_does_not_join_the_message(tmp
     assert [m.text for m in st.messages] == ["V"] and [a.message for a in st.alarms] == ["V"]
 
 
+def _film_and_feed(st: Station, log, cam, start_s: float | None = None, **render) -> Station:
+    """Film `log` through `cam` (`reader.render.render_frames` options in `render`, its `start_s` too) and
+    feed frame i to the station at video time (start_s or 0) + i / fps; then finish."""
+    from reader.render import render_frames
+
+    t = t0 = start_s or 0.0
+    for i, frame in enumerate(render_frames(log, cam, start_s=start_s, **render)):
+        t = t0 + i / cam.fps
+        st.feed(t, frame)
+    st.finish(t)
+    return st
+
+
 @pytest.mark.parametrize("case", ["6 at 10.6 m", "1 at 12 m"])
 def test_a_far_painting_light_that_starts_slowly_is_not_taken_for_a_fixed_lamp(case):
     """11 m away the LED crosses only a few pixels in a stroke's first half second (it starts from rest):
@@ -118,7 +131,6 @@ def test_a_far_painting_light_that_starts_slowly_is_not_taken_for_a_fixed_lamp(c
     from painter.drones.sim import SimDrone
     from painter.plan import plan_text
     from reader.camera import Camera
-    from reader.render import render_frames
 
     if case == "6 at 10.6 m":  # a round trip of the hard conditions (evaluate --seed 0, trial 146) once missed
         log = SimDrone(wind_mps=0.41, seed=108886106).fly(plan_text("6", height=0.89))
@@ -129,12 +141,7 @@ def test_a_far_painting_light_that_starts_slowly_is_not_taken_for_a_fixed_lamp(c
         cam = Camera(width=960, height=540, hfov_deg=90, position=(0, -12, 1.5), look_at=(0, 0, 1.5), fps=25.0)
         scene = dict(scene="night", distractors=0, noise=3.0, seed=3)
     lines = []
-    st = Station(default_reader(), station="s", source="far", log=lines.append)
-    t = 0.0
-    for i, frame in enumerate(render_frames(log, cam, **scene)):
-        t = i / cam.fps
-        st.feed(t, frame)
-    st.finish(t)
+    st = _film_and_feed(Station(default_reader(), station="s", source="far", log=lines.append), log, cam, **scene)
     assert not any("fixed light" in ln for ln in lines), lines
     assert len(st.messages) == 1 and len(st.messages[0].chars) == 1
 
@@ -146,19 +153,13 @@ def _beacon_scene(text: str, start_s: float = 0.0, end_s: float | None = None, *
     from painter.drones.sim import SimDrone
     from painter.plan import plan_text
     from reader.camera import Camera
-    from reader.render import render_frames
 
     log = SimDrone(wind_mps=0.25, seed=5).fly(plan_text(text))
     cam = Camera(width=640, height=360, hfov_deg=75.26, distortion=(-0.1968, 0.0326, -0.00045, 0.00144),
                  position=(0.985, -5.705, 1.562), look_at=(0.209, 0.0, 1.596), fps=60.0, shutter_s=0.01573)
-    st = Station(default_reader(), station="s", **station)
-    t = 0.0
-    for i, frame in enumerate(render_frames(log, cam, scene="city", distractors=1, noise=4.01, gain=1.885,
-                                            shot=0.696, hot_pixels=44.8, led=1214.8, moon=True, stars=0.57,
-                                            codec_quality=79, seed=1833516013, start_s=start_s, end_s=end_s)):
-        t = start_s + i / cam.fps
-        st.feed(t, frame)
-    st.finish(t)
+    st = _film_and_feed(Station(default_reader(), station="s", **station), log, cam, start_s, scene="city",
+                        distractors=1, noise=4.01, gain=1.885, shot=0.696, hot_pixels=44.8, led=1214.8, moon=True,
+                        stars=0.57, codec_quality=79, seed=1833516013, end_s=end_s)
     return [(round(c.t0, 1), round(c.t1, 1), c.reading.symbol) for m in st.messages for c in m.chars], st
 
 
@@ -221,20 +222,14 @@ def test_the_next_stroke_may_start_a_stroke_length_away_from_the_strokes_so_far(
     from painter.drones.sim import SimDrone
     from painter.plan import plan_text
     from reader.camera import Camera
-    from reader.render import render_frames
 
     log = SimDrone(wind_mps=0.25, seed=5).fly(plan_text("E"))
     cam = Camera(width=640, height=360, hfov_deg=30.84, distortion=(-0.202, 0.0498, 0.00277, 0.00164),
                  position=(-1.1255, -5.9013, 1.566), look_at=(-0.0992, 0.0, 1.3743), fps=60.0, shutter_s=0.00564)
     lines = []
-    st = Station(default_reader(), station="s", log=lines.append)
-    t = 0.0
-    for i, frame in enumerate(render_frames(log, cam, scene="night", distractors=2, noise=4.38, gain=2.05, shot=0.385,
-                                            hot_pixels=31.7, led=540.9, moon=True, stars=0.33, codec_quality=51,
-                                            seed=47365408)):
-        t = i / cam.fps
-        st.feed(t, frame)
-    st.finish(t)
+    _film_and_feed(Station(default_reader(), station="s", log=lines.append), log, cam, scene="night",
+                   distractors=2, noise=4.38, gain=2.05, shot=0.385, hot_pixels=31.7, led=540.9, moon=True,
+                   stars=0.33, codec_quality=51, seed=47365408)
     assert any(ln.startswith("character 1 at 4.6-11.4s") for ln in lines), lines
 
 
@@ -271,17 +266,12 @@ def test_a_tall_letter_s_long_stroke_is_not_taken_for_a_passing_light():
     from painter.drones.sim import SimDrone
     from painter.plan import plan_text
     from reader.camera import Camera
-    from reader.render import render_frames
 
     log = SimDrone(wind_mps=0.19, seed=4).fly(plan_text("T", height=1.8))
     cam = Camera(width=960, height=540, hfov_deg=59.4, position=(0.3, -5.6, 1.6), look_at=(0, 0, 1.9), fps=29.7)
     lines = []
-    st = Station(default_reader(), station="s", source="tall", log=lines.append)
-    t = 0.0
-    for i, frame in enumerate(render_frames(log, cam, scene="night", distractors=0, noise=3.8, seed=7)):
-        t = i / cam.fps
-        st.feed(t, frame)
-    st.finish(t)
+    st = _film_and_feed(Station(default_reader(), station="s", source="tall", log=lines.append), log, cam,
+                        scene="night", distractors=0, noise=3.8, seed=7)
     assert not any("moving steadily" in ln for ln in lines), lines
     assert [m.text for m in st.messages] == ["T"], lines
 
