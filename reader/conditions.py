@@ -33,7 +33,7 @@ class Conditions:
     scene: tuple = ("night", "clear")
     width: int = 960
     height: int = 540
-    station_threshold: int = 50         # the station's `watch --threshold` (a far camera with a long lens: 30)
+    station_threshold: int | None = None  # the station's `watch --threshold` (None: auto)
 
     @classmethod
     def from_json(cls, d, source: str = "conditions") -> "Conditions":
@@ -63,8 +63,12 @@ class Conditions:
                 if not isinstance(scenes, list) or not scenes or any(s not in SCENES for s in scenes):
                     raise InputError(f"{source}: scene must be a list of {', '.join(SCENES)}")
                 kw[k] = tuple(scenes)
-            else:  # width, height, station_threshold
-                lo, hi = (1, 254) if k == "station_threshold" else (64, 4096)
+            elif k == "station_threshold":
+                from .station import parse_threshold  # (the station loads the reader: only when needed)
+
+                kw[k] = parse_threshold(v, f"{source}: station_threshold")
+            else:  # width, height
+                lo, hi = 64, 4096
                 try:
                     kw[k] = int(v)
                     assert lo <= kw[k] <= hi
@@ -79,7 +83,8 @@ class Conditions:
         return cls.from_json(read_json(path, "conditions JSON"), source=str(path))
 
     def to_json(self) -> dict:
-        return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
+        out = {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
+        return dict(out, station_threshold=self.station_threshold or "auto")
 
     def draw(self, rng: np.random.Generator, target=(0.0, 0.0, 1.5)) -> dict:
         """One trial's conditions: a camera looking at `target`, and the rest."""

@@ -7,7 +7,10 @@ the character being painted (a blinking beacon flashes shorter); lights that sta
 static-light map and ignored; a light that comes in over the frame's edge must first prove it is
 not a passer-by; a light that keeps moving steadily along a straight line for
 `mover_s` (headlights, a passing aircraft) is dropped with everything it drew, since a painted stroke
-slows to a stop at its ends. Once a character has been read, new tracks far from where the drone paints
+slows to a stop at its ends. A light that lights again where a moving light that went out would be by
+now carries on from it (a dim glow flickering about the threshold is one light), and a light known not
+to be the drone continues only along its own line, so it never takes over the LED lit beside it.
+`threshold` None follows the sensor: 8 noise spreads above the background, within 20..50. Once a character has been read, new tracks far from where the drone paints
 are ignored. Each track keeps its own small patches of light, so a character's composite holds only the
 painting light.
 
@@ -28,6 +31,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from painter.errors import InputError
 from painter.fileio import atomic_write_bytes
 
 from .alarms import Alarm, alarm_id, match_rule
@@ -41,6 +45,29 @@ STILL_SPOT_PX, STILL_SPOT_GAP_S = 5.0, 2.0
 # that, is a lamp: a far LED drawing a 1's short flag moves only 4 px in its first 1.5 s, a flickering
 # lamp's centroid jitters by up to 3-4 px
 FIXED_PX, FIXED_PX_LONG = 2.5, 4.0
+# the automatic light threshold (8-bit brightness above the background): NOISE_K noise spreads, within these
+# bounds, re-measured every NOISE_EVERY frames
+NOISE_K, AUTO_THRESHOLD, NOISE_EVERY = 8.0, (20, 50), 10
+# a light that lights again within LINK_GAP_S where a light moving at >= LINK_SPEED_PX_S (half-resolution)
+# would be by then carries on from it (and is judged with it after LINK_OWN_S of its own; the lights it
+# carries on from are kept LINEAGE_S)
+LINK_GAP_S, LINK_SPEED_PX_S, LINK_OWN_S, LINEAGE_S = 1.0, 4.0, 0.3, 10.0
+MOVER_GATE_PX = 6.0  # a known mover or lamp continues only this near where it should be (half resolution)
+
+
+def parse_threshold(value, source: str = "--threshold") -> int | None:
+    """A light threshold as a user gives it: "auto" (None: follow the sensor's noise) or 1..254."""
+    if isinstance(value, str) and value.strip().lower() == "auto":
+        return None
+    try:
+        v = int(value)
+        if isinstance(value, float) and v != value:
+            raise ValueError
+    except (TypeError, ValueError):
+        v = 0
+    if isinstance(value, bool) or not 1 <= v <= 254:
+        raise InputError(f"{source} must be auto or an integer in 1..254, got {value!r}")
+    return v
 
 
 @dataclass
@@ -82,6 +109,32 @@ def _message_text(symbols: list[str]) -> str:
     return " ".join(out.split())
 
 
+BIN_S = 0.1  # a track's path is judged on its mean position per this many seconds (a dim light's centroid jitters)
+
+
+def _binned(ts: np.ndarray, p: np.ndarray, bin_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """The mean time and position of `p` (at times `ts`) over consecutive bins of `bin_s` seconds."""
+    k = np.floor((ts - ts[0]) / bin_s).astype(int)
+    _, first, counts = np.unique(k, return_index=True, return_counts=True)
+    return np.add.reduceat(ts, first) / counts, np.add.reduceat(p, first, axis=0) / counts[:, None]
+
+
+def _straight(p: np.ndarray) -> bool:
+    """Do the points lie within 4 % of their length of a line (an arc of 60 deg does not), plus a pixel of
+    jitter?"""
+    c = p - p.mean(axis=0)
+    axes = np.linalg.svd(c, full_matrices=False)[2]
+    along, across = c @ axes[0], c @ axes[1]
+    return bool(np.sqrt(np.mean(across**2)) <= 0.04 * abs(along[-1] - along[0]) + 1.0)
+
+
+def _off_line(xy, at, v) -> float:
+    """How far `xy` is from the line through `at` along velocity `v` (from `at` itself if `v` is ~0)."""
+    d = np.asarray(xy, float) - at
+    speed = float(np.hypot(*v))
+    return float(abs(d[0] * v[1] - d[1] * v[0]) / speed) if speed >= LINK_SPEED_PX_S else float(np.hypot(*d))
+
+
 class Track:
     """One light followed from frame to frame: where it was, when, and the light it left."""
 
@@ -95,10 +148,32 @@ class Track:
         self.continues = True  # lit where and when the character's light was last seen (a broken-off piece)
         self.checked_s = 0.0
         self.still_s = 0.0  # how long a flickering light shone still at this spot before this track began
+        self.prev = None  # the moving light this one carries on from, after a gap (a dim light that flickers)
+        self.carries_char = False  # taken as painting where the character's light was just lost
+        self.start_judged = False
 
     @property
     def on_s(self) -> float:
         return self.t1 - self.t0
+
+    def lineage(self) -> list["Track"]:
+        """This track and the ones it carries on from, oldest first."""
+        out, tr = [self], self.prev
+        while tr is not None and len(out) < 50:
+            out.append(tr)
+            tr = tr.prev
+        return out[::-1]
+
+    @property
+    def span_s(self) -> float:
+        """Seconds since its lineage first lit."""
+        return self.t1 - self.lineage()[0].t0
+
+    def velocity(self, last_s: float = 0.5) -> np.ndarray:
+        """Mean velocity (half-resolution px/s) over its last `last_s`."""
+        ts, p = np.asarray(self.ts), np.asarray(self.xy, float)
+        i = int(np.searchsorted(ts, ts[-1] - last_s))
+        return (p[-1] - p[i]) / (ts[-1] - ts[i]) if ts[-1] > ts[i] else np.zeros(2)
 
     def add(self, t: float, xy, box) -> None:
         self.t1 = t
@@ -113,36 +188,51 @@ class Track:
         p = np.asarray(self.xy, float)
         return float(np.abs(p - p[0]).max()) < radius
 
-    def steady_mover(self, window_s: float) -> bool:
-        """Moving on a straight line without ever slowing down over the last `window_s`, and not started
-        from rest where it first lit: not a painted stroke (the drone starts every stroke standing still,
-        however long the stroke; headlights and aircraft come into view at speed)."""
-        ts = np.asarray(self.ts)
-        sel = ts >= ts[-1] - window_s
-        p = np.asarray(self.xy, float)[sel]
-        if len(p) < 8:
+    def steady_mover(self, window_s: float, history_s: float = 6.0) -> bool:
+        """Moving on a straight line without ever slowing down over the last `window_s`, on that line over its
+        last `history_s` (the lights it carries on from included), and not started from rest where it first
+        lit: not a painted stroke (the drone starts every stroke standing still, however long the stroke,
+        and a letter's stroke bends somewhere: the middle of an S is straight for seconds); headlights and
+        aircraft come into view at speed and keep their line. Judged on the mean position per BIN_S."""
+        line = self.lineage()
+        ts, p = np.concatenate([tr.ts for tr in line]), np.concatenate([np.asarray(tr.xy, float) for tr in line])
+        sel = ts >= ts[-1] - history_s
+        tb, p = _binned(ts[sel], p[sel], BIN_S)
+        recent = tb >= tb[-1] - window_s
+        if recent.sum() < 8 or not (_straight(p[recent]) and _straight(p)):
             return False
-        steps = np.linalg.norm(np.diff(p, axis=0), axis=1)
-        path = steps.sum()
-        chord = np.linalg.norm(p[-1] - p[0])
-        if chord < 30 or chord < 0.95 * path:
+        tb, p = tb[recent], p[recent]
+        c = p - p.mean(axis=0)
+        along = c @ np.linalg.svd(c, full_matrices=False)[2][0]
+        chord = abs(along[-1] - along[0])
+        if chord < 30:
             return False
-        k = max(2, len(steps) // 6)  # speed over sixths of the window
-        speeds = [steps[i:i + k].mean() for i in range(0, len(steps) - k + 1, k)]
-        return min(speeds) > 0.45 * float(np.mean(steps)) and not self.started_from_rest()
+        edges = np.linspace(tb[0], tb[-1], 7)  # and steady: its speed along the line over sixths of the window
+        speeds = np.diff(np.interp(edges, tb, along)) * np.sign(along[-1] - along[0]) / np.diff(edges)
+        return speeds.min() > 0.45 * chord / (tb[-1] - tb[0]) and not line[0].started_from_rest()
+
+    def lit_at_speed(self) -> bool:
+        """Was it moving at half its usual speed or more over each of its first two steps of BIN_S when it lit
+        (both: a stray first spot is no start)? A stroke's light goes on with the drone at rest; a passing
+        light's glow rising over the threshold is at speed."""
+        tb, p = _binned(np.asarray(self.ts), np.asarray(self.xy, float), BIN_S)
+        if len(tb) < 4:
+            return False
+        v = np.linalg.norm(np.diff(p, axis=0), axis=1) / np.diff(tb)
+        usual = float(np.median(v[2:]))
+        return usual >= LINK_SPEED_PX_S and min(v[0], v[1]) > 0.5 * usual
 
     def started_from_rest(self, first_s: float = 0.25) -> bool:
         """Its first `first_s` (after it lit away from the frame's edge) it moved less than a third as fast
         as it has moved since."""
         if self.from_edge:
             return False
-        ts, p = np.asarray(self.ts), np.asarray(self.xy, float)
-        first = ts <= ts[0] + first_s
-        n = int(first.sum())
-        if n < 3 or n >= len(ts) - 2:
+        tb, p = _binned(np.asarray(self.ts), np.asarray(self.xy, float), BIN_S)
+        n = int((tb <= tb[0] + first_s).sum())
+        if n < 2 or n >= len(tb) - 2:
             return False
-        v_first = np.linalg.norm(p[n - 1] - p[0]) / max(ts[n - 1] - ts[0], 1e-6)
-        v_later = np.linalg.norm(np.diff(p[n - 1:], axis=0), axis=1).sum() / max(ts[-1] - ts[n - 1], 1e-6)
+        v_first = np.linalg.norm(p[n - 1] - p[0]) / (tb[n - 1] - tb[0])
+        v_later = np.linalg.norm(np.diff(p[n - 1:], axis=0), axis=1).sum() / (tb[-1] - tb[n - 1])
         return v_first < v_later / 3
 
 
@@ -151,19 +241,23 @@ class Station:
 
     def __init__(self, reader: Reader, *, station: str = "station-1", source: str = "", sinks=(),
                  evidence_dir=None, char_gap_s: float = 1.6, message_gap_s: float = 4.0, peek_s: float = 0.5,
-                 min_confidence: float = 0.5, peek_confidence: float = 0.8, threshold: int = 50,
+                 min_confidence: float = 0.5, peek_confidence: float = 0.8, threshold: int | None = None,
                  min_on_s: float = 0.2, lone_on_s: float = 0.5, mover_s: float = 2.5, fixed_s: float = 1.5,
                  log=None):
         self.reader, self.station, self.source = reader, station, source
         self.sinks = list(sinks)
         self.evidence_dir = Path(evidence_dir) if evidence_dir else None
         self.char_gap_s, self.message_gap_s, self.peek_s = char_gap_s, message_gap_s, peek_s
-        self.min_confidence, self.peek_confidence, self.threshold = min_confidence, peek_confidence, threshold
+        self.min_confidence, self.peek_confidence = min_confidence, peek_confidence
+        self.fixed_threshold = threshold  # None: follow the sensor's noise (see `_auto_threshold`)
+        self.threshold = threshold or AUTO_THRESHOLD[1]
+        self.noise = None  # robust spread of the frame minus the background (half-resolution brightness)
         self.min_on_s, self.lone_on_s, self.mover_s, self.fixed_s = min_on_s, lone_on_s, mover_s, fixed_s
         self.log = log or (lambda msg: None)
         self.shape = None
         self.bg = self.bg3 = self.static = None
         self.tracks: list[Track] = []  # lights seen lately
+        self.ended: list[Track] = []  # moving lights that went out within LINK_GAP_S
         self.still_spots: list[list] = []  # [x, y, seconds lit, last seen]: where a light went out unmoved
         self.char_tracks: list[Track] = []  # the painting light of the character being painted
         self.region = None  # where the drone paints this message (full-resolution box)
@@ -192,6 +286,8 @@ class Station:
         small = cv2.max(cv2.max(b, g), r)
         if self.bg is None:
             self._start(frame, small)
+        if self.fixed_threshold is None and self.frames % NOISE_EVERY == 0:
+            self._auto_threshold(small)
         diff = cv2.subtract(small, cv2.convertScaleAbs(self.bg))
         lit = cv2.threshold(diff, self.threshold, 255, cv2.THRESH_BINARY)[1]
         near = cv2.dilate(lit, np.ones((7, 7), np.uint8))
@@ -210,38 +306,48 @@ class Station:
         # lights already there when the station starts are taken as fixed until they prove otherwise
         self.static = np.where(cv2.subtract(small, med) > self.threshold, 0.6 * 255, 0).astype(np.float32)
 
+    def _auto_threshold(self, small: np.ndarray) -> None:
+        """Lights are what stands NOISE_K robust noise spreads above the background, within AUTO_THRESHOLD:
+        a far LED through a long lens is faint, but the sky behind it is quiet. The spread (MAD) is that of
+        the frame minus the background over a grid of pixels, smoothed over time. Until the background has
+        settled (its first NOISE_EVERY frames) the threshold is the highest."""
+        d = small[::4, ::4].astype(np.float32) - self.bg[::4, ::4]
+        spread = 1.4826 * float(np.median(np.abs(d - np.median(d))))
+        self.noise = spread if self.noise is None else 0.8 * self.noise + 0.2 * spread
+        lo, hi = AUTO_THRESHOLD
+        self.threshold = int(np.clip(round(NOISE_K * self.noise), lo, hi))
+
     def _follow(self, t: float, frame: np.ndarray, lit: np.ndarray) -> None:
         n, _, stats, cents = cv2.connectedComponentsWithStats(lit, connectivity=8)
         H, W = frame.shape[:2]
         gate = max(12.0, 0.05 * W / SCALE)
-        seen = set()
+        blobs = []
         for k in range(1, n):
             x, y, w, h, area = stats[k]
-            if area < 2:
-                continue
             cx, cy = cents[k]
-            if self.static[int(cy), int(cx)] > 0.35 * 255:
+            if area >= 2:
+                pad = 10
+                blobs.append(((cx, cy), (max(0, (x - pad) * SCALE), max(0, (y - pad) * SCALE),
+                                         min(W, (x + w + pad) * SCALE), min(H, (y + h + pad) * SCALE))))
+        for ((cx, cy), box), best in zip(blobs, self._match(t, blobs, gate)):
+            # a light where lights stay put starts no track, but the painting light may pause there (at a
+            # corner): it carries on if it has not moved
+            if self.static[int(cy), int(cx)] > 0.35 * 255 and (best is None or best.mover or np.hypot(
+                    best.xy[-1][0] - cx, best.xy[-1][1] - cy) > MOVER_GATE_PX):
                 continue
-            pad = 10
-            box = (max(0, (x - pad) * SCALE), max(0, (y - pad) * SCALE), min(W, (x + w + pad) * SCALE),
-                   min(H, (y + h + pad) * SCALE))
-            best, bd = None, gate
-            for tr in self.tracks:
-                if id(tr) in seen:
-                    continue
-                d = float(np.hypot(tr.xy[-1][0] - cx, tr.xy[-1][1] - cy))
-                if d < bd and t - tr.t1 < 0.25:
-                    best, bd = tr, d
             if best is None:
                 best = Track(t, (cx, cy), box)
                 best.still_s = self._still_before(t, cx, cy)
                 m = 0.03 * lit.shape[1]
                 # a light coming in over the frame's edge is a passer-by until it proves otherwise
                 best.from_edge = cx < m or cy < m or cx > lit.shape[1] - m or cy > lit.shape[0] - m
+                if not (self.char_tracks and self._continues(best, gate)):  # (the painting light comes first)
+                    best.prev = self._carries_on(t, cx, cy, gate)
+                if best.prev is not None:
+                    best.from_edge = best.from_edge or best.prev.lineage()[0].from_edge
                 self.tracks.append(best)
             else:
                 best.add(t, (cx, cy), box)
-            seen.add(id(best))
             if best.mover:
                 continue
             x0, y0, x1, y1 = box
@@ -260,8 +366,9 @@ class Station:
                 x, y = (int(v) for v in tr.xy[0])
                 cv2.circle(self.static, (x, y), 6, 255.0, -1)  # and stays fixed: ignore that spot from now on
                 self.log(f"fixed light at {x * SCALE},{y * SCALE} ignored (not the painting light)")
-            if not tr.mover and tr.on_s >= self.mover_s and tr.on_s - tr.checked_s >= 0.2:
-                tr.checked_s = tr.on_s
+            # (a light that carries on from others is judged with them once it has moved on its own a while)
+            if not tr.mover and tr.span_s >= self.mover_s and tr.on_s >= LINK_OWN_S and tr.span_s - tr.checked_s >= 0.2:
+                tr.checked_s = tr.span_s
                 if tr.steady_mover(self.mover_s):
                     tr.mover, tr.patches = True, []
                     self.log(f"light moving steadily since {tr.t0:.1f}s ignored (not the painting light)")
@@ -269,11 +376,18 @@ class Station:
                     and self._in_region(tr):
                 # a short light that does not carry on from the character's light is judged when it ends
                 tr.continues = self._continues(tr, gate)
+                tr.carries_char = bool(self.char_tracks) and tr.continues
                 self.char_tracks.append(tr)
                 if self.char_t0 is None:
                     self.char_t0 = tr.t0
                     if self.message is None:
                         self.message = Message(t0=round(tr.t0, 1))
+        for tr in self.char_tracks:
+            if not tr.mover and not tr.start_judged and tr.on_s >= self.lone_on_s:
+                tr.start_judged = True
+                if not tr.carries_char and tr.lit_at_speed():
+                    tr.mover, tr.patches = True, []
+                    self.log(f"light at {tr.t0:.1f}s lit up moving ignored (the drone starts every stroke at rest)")
         self.char_tracks = [tr for tr in self.char_tracks if not tr.mover and not self._flash(tr, t)]
         if self.char_tracks:
             self.char_t0 = min(tr.t0 for tr in self.char_tracks)
@@ -282,6 +396,9 @@ class Station:
         for tr in self.tracks:
             if t - tr.t1 >= 0.25 and not tr.mover and tr.fixed(FIXED_PX_LONG):
                 self._went_out_still(tr)
+        gone = [tr for tr in self.tracks if t - tr.t1 >= 0.25]
+        self.ended = [tr for tr in self.ended if t - tr.t1 <= LINK_GAP_S] + [
+            tr for tr in gone if np.hypot(*tr.velocity()) >= LINK_SPEED_PX_S]
         self.tracks = [tr for tr in self.tracks if t - tr.t1 < 0.25 and len(tr.ts) < 100_000]
         self.still_spots = [sp for sp in self.still_spots if t - sp[3] < STILL_SPOT_GAP_S]
         if self.char_tracks:
@@ -293,6 +410,44 @@ class Station:
             self.char_t0 = None
             if self.message is not None and not self.message.chars:
                 self.message = None
+
+    def _match(self, t: float, blobs: list, gate: float) -> list:
+        """For each blob ((x, y), box), the live track it continues, or None: the closest pairs first (a new
+        light lit beside a passing one must not take over the passing one's track), within the gate of where
+        the track was last seen; a light already known not to be the drone (a steady mover or a lamp) only
+        within MOVER_GATE_PX of its line (of its spot, for a lamp): a mover's dim glow that dropped under
+        the threshold for a frame must not take over the LED lighting up beside its line."""
+        live = [tr for tr in self.tracks if t - tr.t1 < 0.25]
+        vel = [tr.velocity() if tr.mover else np.zeros(2) for tr in live]
+        at = [np.asarray(tr.xy[-1]) + v * (t - tr.t1) for tr, v in zip(live, vel)]
+        pairs = sorted((float(np.hypot(*(p - xy))), i, j) for i, (xy, _) in enumerate(blobs)
+                       for j, p in enumerate(at))
+        out, taken = [None] * len(blobs), set()
+        for d, i, j in pairs:
+            if d >= gate:
+                break
+            if out[i] is None and j not in taken and (not live[j].mover or _off_line(blobs[i][0], at[j], vel[j])
+                                                       < MOVER_GATE_PX):
+                out[i] = live[j]
+                taken.add(j)
+        return out
+
+    def _carries_on(self, t: float, x: float, y: float, gate: float) -> Track | None:
+        """The moving light that went out within LINK_GAP_S and would be near (x, y) now had it kept its
+        speed and heading (a dim light flickering about the threshold: an aircraft's glow between flashes),
+        or None. A painted stroke ends at rest, so the next stroke never carries on from it."""
+        best, bd = None, gate / 2
+        gone = [tr for tr in self.tracks if t - tr.t1 >= 0.25 and np.hypot(*tr.velocity()) >= LINK_SPEED_PX_S]
+        for tr in self.ended + gone:  # (the tracks that went out this frame join `ended` after it)
+            d = float(np.hypot(*(np.asarray(tr.xy[-1]) + tr.velocity() * (t - tr.t1) - (x, y))))
+            if d < bd:
+                best, bd = tr, d
+        node = best
+        while node is not None and node.prev is not None:  # what it carries on from is kept LINEAGE_S
+            if node.prev.t1 < t - LINEAGE_S:
+                node.prev = None
+            node = node.prev
+        return best
 
     def _still_spot(self, x: float, y: float, t: float | None = None) -> list | None:
         """The first remembered spot within STILL_SPOT_PX of (x, y) (and, given `t`, seen within

@@ -55,6 +55,8 @@ def test_conditions_draw_cameras_within_their_ranges():
     ({"wind": [0, 1]}, "unknown"),
     ({"width": 10}, "width"),
     ({"station_threshold": 0}, "station_threshold"),
+    ({"station_threshold": "high"}, "station_threshold"),
+    ({"station_threshold": 2.5}, "station_threshold"),
     ([1, 2], "object"),
 ])
 def test_bad_conditions_are_refused(tmp_path, bad, message):
@@ -92,16 +94,36 @@ def test_report_names_the_command_and_shows_every_stage(tmp_path):
         assert img is not None and img.shape[0] > 50 and img.std() > 5, name  # a real picture, not a blank
 
 
-def test_a_long_lens_station_reads_a_far_letter_with_the_threshold_its_conditions_set():
+def test_a_long_lens_station_reads_a_far_letter_with_the_automatic_threshold():
     """Trial 10 of seed 1 through a 22 deg lens at 19.6 m (`datasets/conditions/probes/tele.json`): the LED
-    stands under the station's default threshold and nothing is read; the conditions' `station_threshold`
-    30 (what `watch --threshold` sets) reads the K."""
+    stands under a fixed threshold of 50 and nothing is read; the conditions' default `station_threshold`
+    (auto, as `watch`'s) reads the K."""
     from reader.roundtrip import run_trial
 
     tele = json.loads((Path(__file__).parent.parent / "datasets/conditions/probes/tele.json").read_text())
+    assert "station_threshold" not in tele
     spec = {"index": 10, "seed": 1, "symbol": "K", "keep_images": False}
-    assert run_trial(dict(spec, conditions=tele))["read"] == "none"
-    assert run_trial(dict(spec, conditions=dict(tele, station_threshold=30)))["read"] == "K"
+    assert run_trial(dict(spec, conditions=dict(tele, station_threshold=50)))["read"] == "none"
+    assert run_trial(dict(spec, conditions=tele))["read"] == "K"
+    assert run_trial(dict(spec, conditions=dict(tele, station_threshold="auto")))["read"] == "K"
+    assert Conditions.from_json(tele).to_json()["station_threshold"] == "auto"
+
+
+@pytest.mark.parametrize("conditions, index, symbol", [("default", 47, "J"), ("hard", 176, "Y"), ("extreme", 174, "W"),
+                                                     ("default", 86, "K")])
+def test_the_painting_light_is_not_lost_to_a_dim_passing_light_beside_it(conditions, index, symbol):
+    """Trials (seed 0) that the automatic threshold once lost: it sees a beacon's dim glow, which flickers
+    about it. The J's LED lit 24 px from the glow's track and took it over (it was then dropped with the
+    glow as a steady mover); the Y's second stroke lit 19 px below the glow's line while the glow was under
+    the threshold for a frame; the W's light went on where an earlier piece of the glow would have been by
+    then, and was judged with it. The K's last stroke began with a stray spot 18 px from where its light
+    went on, and looked lit up moving (a passing glow, not a stroke) until both first steps had to be fast.
+    Each is read right."""
+    from reader.roundtrip import run_trial
+
+    cond = json.loads((Path(__file__).parent.parent / f"datasets/conditions/{conditions}.json").read_text())
+    out = run_trial({"index": index, "seed": 0, "symbol": symbol, "keep_images": False, "conditions": cond})
+    assert out["gesture"] == symbol and out["read"] == symbol, out
 
 
 def test_a_gestures_folder_with_a_file_not_named_for_its_letter_is_refused_before_any_trial(tmp_path):

@@ -163,10 +163,13 @@ def _beacon_scene(text: str, start_s: float = 0.0, end_s: float | None = None, *
     return [(round(c.t0, 1), round(c.t1, 1), c.reading.symbol) for m in st.messages for c in m.chars], st
 
 
-def test_beacon_flashes_in_the_gap_between_characters_do_not_join_them():
+@pytest.mark.parametrize("threshold", [None, 40])
+def test_beacon_flashes_in_the_gap_between_characters_do_not_join_them(threshold):
     """A flash far from the letter, in the dark between I and N, once kept the character open: I and N
-    were composited together, read as N, and the ICAO sign N ("no") alarmed on a message that was IN."""
-    chars, st = _beacon_scene("IN")
+    were composited together, read as N, and the ICAO sign N ("no") alarmed on a message that was IN.
+    At a threshold of 40 the beacon's glow between flashes comes and goes: pieces of 0.4-0.7 s along its
+    line, each long enough to be a stroke, until each is seen to carry on from the one before."""
+    chars, st = _beacon_scene("IN", threshold=threshold)
     assert [c[2] for c in chars] == ["I", "N"], chars
     assert chars[0][0] >= 5.4  # the character starts when the LED lights (5.5 s), not at a flash before it
     assert not st.alarms
@@ -177,6 +180,42 @@ def test_the_next_stroke_lit_just_before_the_gap_ends_keeps_the_character_open()
     dark have passed: the station must see the stroke already lit and not cut the X into two strokes."""
     chars, _ = _beacon_scene("X")
     assert [c[2] for c in chars] == ["X"], chars
+
+
+def _ease(u):
+    """Minimum-jerk progress 0..1 of a stroke from rest to rest, as the drone paints it."""
+    return 10 * u**3 - 15 * u**4 + 6 * u**5
+
+
+@pytest.mark.parametrize("glide", [(2.9, 3.8), (3.0, 4.3)])
+def test_a_glow_that_lights_up_moving_beside_the_letter_is_not_a_stroke(glide):
+    """A passing aircraft's dim glow rises over the threshold beside the letter, already moving, for 0.9 or
+    1.3 s in the dark between two characters (the bench's yaw35-8m video once joined T, U, V and W so).
+    Longer than a flash, it would have held the character open; the drone starts every stroke at rest."""
+    import re
+
+    import numpy as np
+
+    lines = []
+    st = Station(default_reader(), station="s", message_gap_s=1e9, log=lines.append)
+    fps = 30.0
+    for i in range(int(7.5 * fps)):
+        t = i / fps
+        f = np.zeros((360, 640, 3), np.uint8)
+        lights = []
+        if 1.0 <= t <= 2.5:  # the first stroke: down a line
+            lights.append((300, 120 + 120 * _ease((t - 1.0) / 1.5)))
+        if glide[0] <= t <= glide[1]:  # the glow, gliding left above the letter at 40 px/s
+            lights.append((360 - 40 * (t - glide[0]), 100))
+        if 4.6 <= t <= 6.1:  # the next character's stroke: across
+            lights.append((250 + 120 * _ease((t - 4.6) / 1.5), 180))
+        for x, y in lights:
+            cv2.circle(f, (int(x), int(y)), 3, (255, 255, 255), -1)
+        st.feed(t, f)
+    st.finish(7.5)
+    spans = [tuple(float(v) for v in m.groups()) for ln in lines if (m := re.search(r" at ([\d.]+)-([\d.]+)s ", ln))]
+    assert spans == [(1.0, 2.5), (4.6, 6.1)], lines
+    assert any("lit up moving" in ln for ln in lines), lines
 
 
 @pytest.mark.parametrize("flash", [(3.3, 3.55), (2.7, 2.95)])  # well into the gap; just after the stroke
@@ -202,12 +241,12 @@ def test_a_flash_beside_the_letter_in_the_gap_is_not_part_of_the_character(flash
     for i in range(int(7.5 * fps)):
         t = i / fps
         lights = []
-        if 1.0 <= t <= 2.5:  # the first stroke: down a line
-            lights.append((300, 120 + 80 * (t - 1.0)))
+        if 1.0 <= t <= 2.5:  # the first stroke: down a line (from rest to rest, as the drone paints)
+            lights.append((300, 120 + 120 * _ease((t - 1.0) / 1.5)))
         if flash[0] <= t <= flash[1]:  # the flash, beside the top of the line
             lights.append((330, 110))
         if 4.5 <= t <= 6.0:  # the next character's stroke: across
-            lights.append((250 + 80 * (t - 4.5), 180))
+            lights.append((250 + 120 * _ease((t - 4.5) / 1.5), 180))
         st.feed(t, frame(lights))
     st.finish(7.5)
     # each light the station cut is logged with its span, whatever the reader made of it
@@ -276,6 +315,48 @@ def test_a_tall_letter_s_long_stroke_is_not_taken_for_a_passing_light():
     assert [m.text for m in st.messages] == ["T"], lines
 
 
+def test_a_dim_slow_light_whose_centre_jitters_is_still_a_steady_mover():
+    """An aircraft's dim glow crossing at 15 px/s (half resolution), filmed at 60 fps: its centroid jitters
+    by 0.7 px from frame to frame, more than it moves, so its frame-to-frame path is several times its
+    chord. Judged on its mean position per 0.1 s it is a straight, steady line."""
+    import numpy as np
+
+    from reader.station import Track
+
+    rng = np.random.default_rng(0)
+    ts = np.arange(0, 3.0, 1 / 60)
+    xy = np.column_stack([100 + 15 * ts, 50 + 0.1 * ts]) + rng.normal(0, 0.7, (len(ts), 2))
+    tr = Track(0.0, xy[0], (0, 0, 1, 1))
+    for t, p in zip(ts[1:], xy[1:]):
+        tr.add(t, p, (0, 0, 1, 1))
+    assert tr.steady_mover(2.5)
+
+
+def test_a_light_that_flickers_along_a_line_is_judged_with_the_pieces_it_carries_on_from():
+    """Pieces of 0.6 s with 0.4 s gaps (a glow about the threshold): none is long enough to judge alone;
+    the last, with the pieces before it, is a steady mover. A painted stroke's pieces are not."""
+    import numpy as np
+
+    from reader.station import Track
+
+    def pieces(path):
+        out, prev = [], None
+        for k in range(4):
+            ts = np.arange(k * 1.0, k * 1.0 + 0.6, 1 / 30)
+            tr = Track(ts[0], path(ts[0]), (0, 0, 1, 1))
+            for t in ts[1:]:
+                tr.add(t, path(t), (0, 0, 1, 1))
+            tr.prev, prev = prev, tr
+            out.append(tr)
+        return out
+
+    line = pieces(lambda t: (100 + 20 * t, 60.0))
+    assert not any(tr.prev is None and tr.steady_mover(2.5) for tr in line)
+    assert line[-1].span_s == pytest.approx(3.6, abs=0.05) and line[-1].steady_mover(2.5)
+    curve = pieces(lambda t: (100 + 30 * np.cos(t), 60 + 30 * np.sin(t)))  # round, as a letter's strokes are
+    assert not curve[-1].steady_mover(2.5)
+
+
 @pytest.mark.parametrize("start", ["at speed mid-frame", "from rest"])
 def test_a_light_on_a_long_straight_line_is_a_mover_unless_it_started_from_rest(start):
     import numpy as np
@@ -294,9 +375,10 @@ def test_a_light_on_a_long_straight_line_is_a_mover_unless_it_started_from_rest(
     assert tr.steady_mover(2.5) == (start == "at speed mid-frame")
 
 
-def test_watch_threshold_lets_a_long_lens_station_see_a_far_led(tmp_path, capsys):
+def test_the_automatic_threshold_lets_a_long_lens_station_see_a_far_led(tmp_path, capsys):
     """A V painted 19.6 m away, filmed through a 22 deg lens: the LED stands only 20-60 above the sky at
-    half resolution, under the default threshold (50), and nothing is seen; `--threshold 30` reads it."""
+    half resolution. A fixed threshold of 50 (the station's default until 2026-12-15) sees nothing; the
+    automatic one, 8 noise spreads of this quiet sky, reads it."""
     from painter.drones.sim import SimDrone
     from painter.plan import plan_text
     from reader.camera import Camera
@@ -308,12 +390,15 @@ def test_watch_threshold_lets_a_long_lens_station_see_a_far_led(tmp_path, capsys
     video = tmp_path / "far.mp4"
     write_video(render_frames(log, cam, scene="night", noise=3.1, seed=11), video, cam.fps)
     seen = {}
-    for thr in ("50", "30"):
+    for thr in ("50", "auto", None):
         alarms = tmp_path / f"alarms-{thr}.jsonl"
-        assert main(["watch", "--source", str(video), "--alarms", str(alarms), "--threshold", thr, "--json"]) == 0
+        opt = ["--threshold", thr] if thr else []
+        assert main(["watch", "--source", str(video), "--alarms", str(alarms), "--json"] + opt) == 0
         out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
         seen[thr] = [a.message for a in read_alarms(alarms)] if alarms.exists() else []
         assert out["alarms"] == len(seen[thr]), out
-    assert seen == {"50": [], "30": ["V"]}
-    assert main(["watch", "--source", str(video), "--alarms", str(tmp_path / "x.jsonl"), "--threshold", "0"]) == 2
-    assert "--threshold must be in 1..254" in capsys.readouterr().err
+    assert seen == {"50": [], "auto": ["V"], None: ["V"]}
+    for bad in ("0", "255", "3.5", "bright"):
+        assert main(["watch", "--source", str(video), "--alarms", str(tmp_path / "x.jsonl"), "--threshold", bad]) == 2
+        assert "--threshold must be auto or an integer in 1..254" in capsys.readouterr().err
+    assert not (tmp_path / "x.jsonl").exists()

@@ -31,9 +31,9 @@ def register(sub) -> None:
     p.add_argument("--model", type=Path)
     p.add_argument("--min-confidence", type=float, default=0.5,
                    help="raise an alarm only if every character was read at least this sure (0..1)")
-    p.add_argument("--threshold", type=int, default=50,
-                   help="how far (8-bit) a light must stand above the sky to be followed (default 50); a far "
-                        "LED through a long lens may need 30, which also lets dimmer passing lights in")
+    p.add_argument("--threshold", default="auto",
+                   help="how far (8-bit) a light must stand above the sky to be followed: auto (default: 8 "
+                        "noise spreads of the sky, within 20..50) or a fixed 1..254")
     p.add_argument("--reconnect-s", type=float, default=300.0,
                    help="a camera or URL that drops is reopened with backoff (0.5 s doubling to 8 s) for up to "
                         "this many seconds, then the station gives up and exits 1 (default 300; 0: never)")
@@ -100,13 +100,12 @@ def cmd_read(args) -> int:
 def cmd_watch(args) -> int:
     from ..alarms import JsonlSink, MqttSink, StdoutSink, parse_hostport
     from ..composite import video_frames
-    from ..station import Station
+    from ..station import Station, parse_threshold
 
     t0 = time.time()
     if not 0 <= args.min_confidence <= 1:
         raise InputError(f"--min-confidence must be in 0..1, got {args.min_confidence}")
-    if not 1 <= args.threshold <= 254:
-        raise InputError(f"--threshold must be in 1..254, got {args.threshold}")
+    threshold = parse_threshold(args.threshold)
     if not args.reconnect_s >= 0:
         raise InputError(f"--reconnect-s must be >= 0, got {args.reconnect_s}")
     if args.realtime is not None and not args.realtime > 0:
@@ -121,7 +120,7 @@ def cmd_watch(args) -> int:
 
         heartbeat = Heartbeat(host, port, args.station).start()  # the rescue desk sees this station watching
     station = Station(_reader(args.model), station=args.station, source=str(args.source), sinks=sinks,
-                      evidence_dir=args.evidence, min_confidence=args.min_confidence, threshold=args.threshold,
+                      evidence_dir=args.evidence, min_confidence=args.min_confidence, threshold=threshold,
                       log=info)
     last, source = 0.0, {}
     pace = None  # wall clock at video time 0, with --realtime
