@@ -68,12 +68,11 @@ class Conditions:
 
                 kw[k] = parse_threshold(v, f"{source}: station_threshold")
             else:  # width, height
-                lo, hi = 64, 4096
                 try:
                     kw[k] = int(v)
-                    assert lo <= kw[k] <= hi
+                    assert 64 <= kw[k] <= 4096
                 except (TypeError, ValueError, AssertionError):
-                    raise InputError(f"{source}: {k} must be an integer in {lo}..{hi}") from None
+                    raise InputError(f"{source}: {k} must be an integer in 64..4096") from None
         if kw.get("hfov_deg", (50, 70))[1] >= 170:
             raise InputError(f"{source}: hfov_deg must stay below 170")
         return cls(**kw)

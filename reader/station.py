@@ -119,12 +119,16 @@ def _binned(ts: np.ndarray, p: np.ndarray, bin_s: float) -> tuple[np.ndarray, np
     return np.add.reduceat(ts, first) / counts, np.add.reduceat(p, first, axis=0) / counts[:, None]
 
 
-def _straight(p: np.ndarray) -> bool:
-    """Do the points lie within 4 % of their length of a line (an arc of 60 deg does not), plus a pixel of
-    jitter?"""
+def _on_line(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Where the points lie along and across their best-fitting line (about their mean)."""
     c = p - p.mean(axis=0)
     axes = np.linalg.svd(c, full_matrices=False)[2]
-    along, across = c @ axes[0], c @ axes[1]
+    return c @ axes[0], c @ axes[1]
+
+
+def _straight(along: np.ndarray, across: np.ndarray) -> bool:
+    """Do the points lie within 4 % of their length of their line (an arc of 60 deg does not), plus a pixel
+    of jitter?"""
     return bool(np.sqrt(np.mean(across**2)) <= 0.04 * abs(along[-1] - along[0]) + 1.0)
 
 
@@ -175,6 +179,10 @@ class Track:
         i = int(np.searchsorted(ts, ts[-1] - last_s))
         return (p[-1] - p[i]) / (ts[-1] - ts[i]) if ts[-1] > ts[i] else np.zeros(2)
 
+    def moving(self) -> bool:
+        """Has it lately moved at LINK_SPEED_PX_S or more (a light that others may carry on from)?"""
+        return float(np.hypot(*self.velocity())) >= LINK_SPEED_PX_S
+
     def add(self, t: float, xy, box) -> None:
         self.t1 = t
         self.ts.append(t)
@@ -199,11 +207,11 @@ class Track:
         sel = ts >= ts[-1] - history_s
         tb, p = _binned(ts[sel], p[sel], BIN_S)
         recent = tb >= tb[-1] - window_s
-        if recent.sum() < 8 or not (_straight(p[recent]) and _straight(p)):
+        if recent.sum() < 8:
             return False
-        tb, p = tb[recent], p[recent]
-        c = p - p.mean(axis=0)
-        along = c @ np.linalg.svd(c, full_matrices=False)[2][0]
+        tb, (along, across) = tb[recent], _on_line(p[recent])
+        if not (_straight(along, across) and _straight(*_on_line(p))):
+            return False
         chord = abs(along[-1] - along[0])
         if chord < 30:
             return False
@@ -397,8 +405,7 @@ class Station:
             if t - tr.t1 >= 0.25 and not tr.mover and tr.fixed(FIXED_PX_LONG):
                 self._went_out_still(tr)
         gone = [tr for tr in self.tracks if t - tr.t1 >= 0.25]
-        self.ended = [tr for tr in self.ended if t - tr.t1 <= LINK_GAP_S] + [
-            tr for tr in gone if np.hypot(*tr.velocity()) >= LINK_SPEED_PX_S]
+        self.ended = [tr for tr in self.ended if t - tr.t1 <= LINK_GAP_S] + [tr for tr in gone if tr.moving()]
         self.tracks = [tr for tr in self.tracks if t - tr.t1 < 0.25 and len(tr.ts) < 100_000]
         self.still_spots = [sp for sp in self.still_spots if t - sp[3] < STILL_SPOT_GAP_S]
         if self.char_tracks:
@@ -437,7 +444,7 @@ class Station:
         speed and heading (a dim light flickering about the threshold: an aircraft's glow between flashes),
         or None. A painted stroke ends at rest, so the next stroke never carries on from it."""
         best, bd = None, gate / 2
-        gone = [tr for tr in self.tracks if t - tr.t1 >= 0.25 and np.hypot(*tr.velocity()) >= LINK_SPEED_PX_S]
+        gone = [tr for tr in self.tracks if t - tr.t1 >= 0.25 and tr.moving()]
         for tr in self.ended + gone:  # (the tracks that went out this frame join `ended` after it)
             d = float(np.hypot(*(np.asarray(tr.xy[-1]) + tr.velocity() * (t - tr.t1) - (x, y))))
             if d < bd:
