@@ -66,12 +66,17 @@ def test_bad_conditions_are_refused(tmp_path, bad, message):
         Conditions.load(p)
 
 
-def test_shipped_condition_files_load():
-    from pathlib import Path
-
+def test_shipped_condition_files_load_and_every_probe_changes_the_default():
     root = Path(__file__).resolve().parent.parent / "datasets" / "conditions"
-    for name in ("default.json", "hard.json"):
+    default = Conditions.load(root / "default.json").to_json()
+    for name in ("default.json", "hard.json", "extreme.json"):
         Conditions.load(root / name)
+    probes = sorted((root / "probes").glob("*.json"))
+    assert len(probes) >= 14
+    for path in probes:
+        raw = json.loads(path.read_text())
+        changed = {k for k, v in Conditions.load(path).to_json().items() if v != default[k]}
+        assert raw.get("description") and changed, (path.name, changed)
 
 
 @pytest.mark.slow
