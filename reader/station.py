@@ -139,6 +139,16 @@ def _off_line(xy, at, v) -> float:
     return float(abs(d[0] * v[1] - d[1] * v[0]) / speed) if speed >= LINK_SPEED_PX_S else float(np.hypot(*d))
 
 
+def _brightest(frame: np.ndarray) -> np.ndarray:
+    """Each half-resolution pixel as the brightest channel of the brightest of the SCALE x SCALE pixels it
+    stands for. A far LED is a point a pixel or two wide: their mean divides its peak by 2-3, while a wide
+    glow keeps its level either way."""
+    top = cv2.dilate(frame, np.ones((SCALE, SCALE), np.uint8), anchor=(0, 0))
+    b, g, r = cv2.split(cv2.resize(top, (frame.shape[1] // SCALE, frame.shape[0] // SCALE),
+                                   interpolation=cv2.INTER_NEAREST))
+    return cv2.max(cv2.max(b, g), r)
+
+
 class Track:
     """One light followed from frame to frame: where it was, when, and the light it left."""
 
@@ -191,9 +201,11 @@ class Track:
                     max(self.box[3], box[3])]
 
     def fixed(self, radius: float) -> bool:
-        """Has not moved since it appeared (by `radius` half-resolution pixels): a street light or another
-        fixed lamp, not the drone."""
-        p = np.asarray(self.xy, float)
+        """Has not moved since it appeared (by `radius` half-resolution pixels; from where it was BIN_S after
+        it lit, as a lamp may light with a stray spot beside it): a street light or another fixed lamp, not
+        the drone."""
+        ts, p = np.asarray(self.ts), np.asarray(self.xy, float)
+        p = p[min(int(np.searchsorted(ts, ts[0] + BIN_S)), len(p) - 1):]  # (a stray first spot is no move)
         return float(np.abs(p - p[0]).max()) < radius
 
     def steady_mover(self, window_s: float, history_s: float = 6.0) -> bool:
@@ -263,7 +275,7 @@ class Station:
         self.min_on_s, self.lone_on_s, self.mover_s, self.fixed_s = min_on_s, lone_on_s, mover_s, fixed_s
         self.log = log or (lambda msg: None)
         self.shape = None
-        self.bg = self.bg3 = self.static = None
+        self.bg = self.bg3 = self.bgp = self.static = None
         self.tracks: list[Track] = []  # lights seen lately
         self.ended: list[Track] = []  # moving lights that went out within LINK_GAP_S
         self.still_spots: list[list] = []  # [x, y, seconds lit, last seen]: where a light went out unmoved
@@ -292,23 +304,29 @@ class Station:
         b, g, r = cv2.split(cv2.resize(frame, (frame.shape[1] // SCALE, frame.shape[0] // SCALE),
                                        interpolation=cv2.INTER_AREA))
         small = cv2.max(cv2.max(b, g), r)
+        peak = _brightest(frame)
         if self.bg is None:
-            self._start(frame, small)
+            self._start(frame, small, peak)
         if self.fixed_threshold is None and self.frames % NOISE_EVERY == 0:
             self._auto_threshold(small)
         diff = cv2.subtract(small, cv2.convertScaleAbs(self.bg))
         lit = cv2.threshold(diff, self.threshold, 255, cv2.THRESH_BINARY)[1]
-        near = cv2.dilate(lit, np.ones((7, 7), np.uint8))
+        # a light already followed may go on where only the brightest of its pixels stand out (a far LED)
+        faint_diff = cv2.subtract(peak, cv2.convertScaleAbs(self.bgp))
+        faint = cv2.bitwise_or(lit, cv2.threshold(faint_diff, self.threshold, 255, cv2.THRESH_BINARY)[1])
+        near = cv2.dilate(faint, np.ones((7, 7), np.uint8))
         cv2.accumulateWeighted(small, self.bg, 0.05, mask=cv2.bitwise_not(near))
+        cv2.accumulateWeighted(peak, self.bgp, 0.05, mask=cv2.bitwise_not(near))
         if self.frames % 5 == 0:
             cv2.accumulateWeighted(frame, self.bg3, 0.2, mask=cv2.bitwise_not(cv2.resize(near, frame.shape[1::-1])))
         cv2.accumulateWeighted(lit, self.static, 1 / 60)  # lights that stay put stay in this map
-        self._follow(t, frame, lit)
+        self._follow(t, frame, lit, faint, faint_diff)
         self._tick(t)
 
-    def _start(self, frame, small) -> None:
+    def _start(self, frame, small, peak) -> None:
         self.shape = frame.shape
         self.bg = small.astype(np.float32)
+        self.bgp = peak.astype(np.float32)
         self.bg3 = frame.astype(np.float32)
         med = cv2.medianBlur(small, 9)
         # lights already there when the station starts are taken as fixed until they prove otherwise
@@ -325,19 +343,30 @@ class Station:
         lo, hi = AUTO_THRESHOLD
         self.threshold = int(np.clip(round(NOISE_K * self.noise), lo, hi))
 
-    def _follow(self, t: float, frame: np.ndarray, lit: np.ndarray) -> None:
-        n, _, stats, cents = cv2.connectedComponentsWithStats(lit, connectivity=8)
+    def _follow(self, t: float, frame: np.ndarray, lit: np.ndarray, faint: np.ndarray, weight: np.ndarray) -> None:
+        """Lights are the blobs of `faint` (the brightest of each 2x2 pixels above the threshold, or their
+        mean), each at its brightness-weighted centre (`weight`); only a blob with pixels of `lit` (their mean
+        above the threshold) may start a track: a light is seen as it was, and followed where only its peak
+        stands out."""
+        n, labels, stats, _ = cv2.connectedComponentsWithStats(faint, connectivity=8)
         H, W = frame.shape[:2]
         gate = max(12.0, 0.05 * W / SCALE)
-        blobs = []
+        blobs, starts = [], []
         for k in range(1, n):
             x, y, w, h, area = stats[k]
-            cx, cy = cents[k]
             if area >= 2:
+                own = labels[y:y + h, x:x + w] == k
+                wgt = np.where(own, weight[y:y + h, x:x + w], 0).astype(np.float32)
+                tot = float(wgt.sum())
+                cx, cy = (x + float(wgt.sum(axis=0) @ np.arange(w)) / tot, y + float(wgt.sum(axis=1) @ np.arange(h)) / tot) \
+                    if tot > 0 else (x + (w - 1) / 2, y + (h - 1) / 2)
                 pad = 10
                 blobs.append(((cx, cy), (max(0, (x - pad) * SCALE), max(0, (y - pad) * SCALE),
                                          min(W, (x + w + pad) * SCALE), min(H, (y + h + pad) * SCALE))))
-        for ((cx, cy), box), best in zip(blobs, self._match(t, blobs, gate)):
+                starts.append(bool(lit[y:y + h, x:x + w][own].any()))
+        for ((cx, cy), box), may_start, best in zip(blobs, starts, self._match(t, blobs, gate)):
+            if best is None and not may_start:
+                continue
             # a light where lights stay put starts no track, but the painting light may pause there (at a
             # corner): it carries on if it has not moved
             if self.static[int(cy), int(cx)] > 0.35 * 255 and (best is None or best.mover or np.hypot(
@@ -353,6 +382,10 @@ class Station:
                     best.prev = self._carries_on(t, cx, cy, gate)
                 if best.prev is not None:
                     best.from_edge = best.from_edge or best.prev.lineage()[0].from_edge
+                # ... and so is a light that lights beside one passing by from the edge (a car's other lamp)
+                best.from_edge = best.from_edge or any(
+                    o.from_edge and t - o.t1 < 0.25 and o.moving() and np.hypot(o.xy[-1][0] - cx, o.xy[-1][1] - cy) < gate
+                    for o in self.tracks)
                 self.tracks.append(best)
             else:
                 best.add(t, (cx, cy), box)

@@ -100,13 +100,15 @@ def test_report_names_the_command_and_shows_every_stage(tmp_path):
 
 
 def test_a_long_lens_station_reads_a_far_letter_with_the_automatic_threshold():
-    """Trial 10 of seed 1 through a 22 deg lens at 19.6 m (`datasets/conditions/probes/tele.json`): the LED
-    stands under a fixed threshold of 50 and nothing is read; the conditions' default `station_threshold`
-    (auto, as `watch`'s) reads the K."""
+    """Trial 10 of seed 1 through a 20-30 deg lens (`datasets/conditions/probes/tele.json`), moved 26-30 m
+    away: the LED stands under a fixed threshold of 50 and nothing is read; the conditions' default
+    `station_threshold` (auto, as `watch`'s) reads the K. (At the probe's own 19.6 m the threshold of 50
+    missed it too, until lights were found on the brightest of each 2x2 pixels rather than their mean.)"""
     from reader.roundtrip import run_trial
 
     tele = json.loads((Path(__file__).parent.parent / "datasets/conditions/probes/tele.json").read_text())
     assert "station_threshold" not in tele
+    tele["distance_m"] = [26.0, 30.0]
     spec = {"index": 10, "seed": 1, "symbol": "K", "keep_images": False}
     assert run_trial(dict(spec, conditions=dict(tele, station_threshold=50)))["read"] == "none"
     assert run_trial(dict(spec, conditions=tele))["read"] == "K"
@@ -124,6 +126,34 @@ def test_the_painting_light_is_not_lost_to_a_dim_passing_light_beside_it(conditi
     then, and was judged with it. The K's last stroke began with a stray spot 18 px from where its light
     went on, and looked lit up moving (a passing glow, not a stroke) until both first steps had to be fast.
     Each is read right."""
+    from reader.roundtrip import run_trial
+
+    cond = json.loads((Path(__file__).parent.parent / f"datasets/conditions/{conditions}.json").read_text())
+    out = run_trial({"index": index, "seed": 0, "symbol": symbol, "keep_images": False, "conditions": cond})
+    assert out["gesture"] == symbol and out["read"] == symbol, out
+
+
+@pytest.mark.parametrize("index, symbol", [(1, "B"), (4, "E")])
+def test_a_far_led_is_found_on_the_brightest_of_each_four_pixels(index, symbol):
+    """Trials of `datasets/conditions/probes/far.json` (seed 1: a 1 m letter 24 m away through a 50-70 deg
+    lens). The LED is a point a pixel or two wide, and the station found lights on the mean of each 2x2
+    pixels, which divided its peak by 2-3: the B was not seen at all and the E lost a stroke (read F). On
+    the brightest of the four pixels both are read."""
+    from reader.roundtrip import run_trial
+
+    cond = json.loads((Path(__file__).parent.parent / "datasets/conditions/probes/far.json").read_text())
+    out = run_trial({"index": index, "seed": 1, "symbol": symbol, "keep_images": False, "conditions": cond})
+    assert out["distance_m"] > 23 and out["gesture"] == symbol and out["read"] == symbol, out
+
+
+@pytest.mark.parametrize("conditions, index, symbol", [("hard", 66, "2"), ("extreme", 36, "heart")])
+def test_a_far_stroke_that_starts_slowly_is_not_taken_for_a_light_lit_up_moving(conditions, index, symbol):
+    """Trials (seed 0) lost by an intermediate version that found lights on the brightest of each 2x2 pixels
+    but placed them at the unweighted centre of their pixel mask. The mask grows by whole pixels, so the
+    centre jumped half a pixel between frames: the single stroke of a 2 10.8 m away, starting slowly,
+    looked lit up at speed (6 px/s over its first 0.1 s against 11 px/s later) and was dropped, and so was a
+    heart's. A light is now placed at its brightness-weighted centre. (Both read right on the mean of each
+    2x2 pixels, the version before.)"""
     from reader.roundtrip import run_trial
 
     cond = json.loads((Path(__file__).parent.parent / f"datasets/conditions/{conditions}.json").read_text())

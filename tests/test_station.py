@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import subprocess
 import sys
 
@@ -269,7 +270,9 @@ def test_the_next_stroke_may_start_a_stroke_length_away_from_the_strokes_so_far(
     _film_and_feed(Station(default_reader(), station="s", log=lines.append), log, cam, scene="night",
                    distractors=2, noise=4.38, gain=2.05, shot=0.385, hot_pixels=31.7, led=540.9, moon=True,
                    stars=0.33, codec_quality=51, seed=47365408)
-    assert any(ln.startswith("character 1 at 4.6-11.4s") for ln in lines), lines
+    chars = [ln for ln in lines if ln.startswith("character")]
+    # one character from the bar (lit at 4.5-4.6 s, a frame either way) to the last stroke, read as E
+    assert len(chars) == 1 and re.match(r"character 1 at 4\.[56]-11\.4s read as E ", chars[0]), lines
 
 
 def test_a_flickering_lamp_is_known_for_a_lamp_across_its_flickers():
@@ -376,9 +379,10 @@ def test_a_light_on_a_long_straight_line_is_a_mover_unless_it_started_from_rest(
 
 
 def test_the_automatic_threshold_lets_a_long_lens_station_see_a_far_led(tmp_path, capsys):
-    """A V painted 19.6 m away, filmed through a 22 deg lens: the LED stands only 20-60 above the sky at
-    half resolution. A fixed threshold of 50 (the station's default until 2026-12-15) sees nothing; the
-    automatic one, 8 noise spreads of this quiet sky, reads it."""
+    """A V painted 26 m away, filmed through a 22 deg lens: the LED stands only 20-50 above the sky. A fixed
+    threshold of 50 (the station's default until 2026-12-15) sees nothing; the automatic one, 8 noise
+    spreads of this quiet sky, reads it. (At 19.6 m the threshold of 50 missed it too, until lights were
+    found on the brightest of each 2x2 pixels rather than their mean.)"""
     from painter.drones.sim import SimDrone
     from painter.plan import plan_text
     from reader.camera import Camera
@@ -386,7 +390,7 @@ def test_the_automatic_threshold_lets_a_long_lens_station_see_a_far_led(tmp_path
     from reader.render import render_frames, write_video
 
     log = SimDrone(wind_mps=0.1, seed=3).fly(plan_text("V"))
-    cam = Camera(width=960, height=540, hfov_deg=22.2, position=(0.5, -19.6, 1.6), look_at=(0.0, 0.0, 1.9), fps=30.0)
+    cam = Camera(width=960, height=540, hfov_deg=22.2, position=(0.5, -26.0, 1.6), look_at=(0.0, 0.0, 1.9), fps=30.0)
     video = tmp_path / "far.mp4"
     write_video(render_frames(log, cam, scene="night", noise=3.1, seed=11), video, cam.fps)
     seen = {}
@@ -402,3 +406,27 @@ def test_the_automatic_threshold_lets_a_long_lens_station_see_a_far_led(tmp_path
         assert main(["watch", "--source", str(video), "--alarms", str(tmp_path / "x.jsonl"), "--threshold", bad]) == 2
         assert "--threshold must be auto or an integer in 1..254" in capsys.readouterr().err
     assert not (tmp_path / "x.jsonl").exists()
+
+
+def test_a_cars_second_lamp_lit_beside_the_first_is_part_of_the_passer_by(tmp_path):
+    """`tools/bench_reader.py`'s station video: SOS at 1280x720, 30 fps, three distractors. A car comes in
+    over the frame's left edge at the bottom; its two lamps part and merge as their light rises and falls,
+    and one lit as a new light 60 px in from the edge between S and O. In an intermediate version that
+    followed lights on the brightest of their pixels it joined the character and held the gap open (read
+    `S`, no alarm). A light that lights beside one passing in from the edge is now taken for part of it."""
+    from painter.drones.sim import SimDrone
+    from painter.plan import plan_text
+    from reader.camera import Camera
+    from reader.composite import video_frames
+    from reader.render import render_frames, write_video
+
+    log = SimDrone(wind_mps=0.2, seed=9).fly(plan_text("SOS"))
+    cam = Camera(width=1280, height=720, fps=30)
+    path = tmp_path / "sos_1280.mp4"
+    write_video(render_frames(log, cam, distractors=3, seed=9), path, cam.fps)
+    st = Station(default_reader(), station="s")
+    t = 0.0
+    for t, frame in video_frames(path):
+        st.feed(t, frame)
+    st.finish(t)
+    assert [m.text for m in st.messages] == ["SOS"] and [a.rule for a in st.alarms] == ["SOS"]
