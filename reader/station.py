@@ -53,6 +53,8 @@ NOISE_K, AUTO_THRESHOLD, NOISE_EVERY = 8.0, (20, 50), 10
 # carries on from are kept LINEAGE_S)
 LINK_GAP_S, LINK_SPEED_PX_S, LINK_OWN_S, LINEAGE_S = 1.0, 4.0, 0.3, 10.0
 MOVER_GATE_PX = 6.0  # a known mover or lamp continues only this near where it should be (half resolution)
+# any other light at most REACH_MIN_PX from where it was, or 1.5 x (its speed + REACH_SPEED_PX_S) x the time since
+REACH_MIN_PX, REACH_SPEED_PX_S = 8.0, 20.0
 
 
 def parse_threshold(value, source: str = "--threshold") -> int | None:
@@ -311,16 +313,23 @@ class Station:
             self._auto_threshold(small)
         diff = cv2.subtract(small, cv2.convertScaleAbs(self.bg))
         lit = cv2.threshold(diff, self.threshold, 255, cv2.THRESH_BINARY)[1]
-        # a light already followed may go on where only the brightest of its pixels stand out (a far LED)
+        # a light already followed may go on where only the brightest of its pixels stand out (a far LED),
+        # within a gate of where it was
+        gate = max(12.0, 0.05 * lit.shape[1])
         faint_diff = cv2.subtract(peak, cv2.convertScaleAbs(self.bgp))
-        faint = cv2.bitwise_or(lit, cv2.threshold(faint_diff, self.threshold, 255, cv2.THRESH_BINARY)[1])
+        followed = np.zeros_like(lit)
+        for tr in self.tracks:
+            if t - tr.t1 < 0.25:
+                cv2.circle(followed, (int(tr.xy[-1][0]), int(tr.xy[-1][1])), int(gate), 255, -1)
+        faint = cv2.bitwise_or(lit, cv2.bitwise_and(followed, cv2.threshold(faint_diff, self.threshold, 255,
+                                                                            cv2.THRESH_BINARY)[1]))
         near = cv2.dilate(faint, np.ones((7, 7), np.uint8))
         cv2.accumulateWeighted(small, self.bg, 0.05, mask=cv2.bitwise_not(near))
         cv2.accumulateWeighted(peak, self.bgp, 0.05, mask=cv2.bitwise_not(near))
         if self.frames % 5 == 0:
             cv2.accumulateWeighted(frame, self.bg3, 0.2, mask=cv2.bitwise_not(cv2.resize(near, frame.shape[1::-1])))
         cv2.accumulateWeighted(lit, self.static, 1 / 60)  # lights that stay put stay in this map
-        self._follow(t, frame, lit, faint, faint_diff)
+        self._follow(t, frame, lit, faint, faint_diff, gate)
         self._tick(t)
 
     def _start(self, frame, small, peak) -> None:
@@ -343,14 +352,14 @@ class Station:
         lo, hi = AUTO_THRESHOLD
         self.threshold = int(np.clip(round(NOISE_K * self.noise), lo, hi))
 
-    def _follow(self, t: float, frame: np.ndarray, lit: np.ndarray, faint: np.ndarray, weight: np.ndarray) -> None:
+    def _follow(self, t: float, frame: np.ndarray, lit: np.ndarray, faint: np.ndarray, weight: np.ndarray,
+                gate: float) -> None:
         """Lights are the blobs of `faint` (the brightest of each 2x2 pixels above the threshold, or their
         mean), each at its brightness-weighted centre (`weight`); only a blob with pixels of `lit` (their mean
         above the threshold) may start a track: a light is seen as it was, and followed where only its peak
         stands out."""
         n, labels, stats, _ = cv2.connectedComponentsWithStats(faint, connectivity=8)
         H, W = frame.shape[:2]
-        gate = max(12.0, 0.05 * W / SCALE)
         blobs, starts = [], []
         for k in range(1, n):
             x, y, w, h, area = stats[k]
@@ -460,14 +469,19 @@ class Station:
         live = [tr for tr in self.tracks if t - tr.t1 < 0.25]
         vel = [tr.velocity() if tr.mover else np.zeros(2) for tr in live]
         at = [np.asarray(tr.xy[-1]) + v * (t - tr.t1) for tr, v in zip(live, vel)]
+        # ... and no farther than the track could have gone at its own speed (plus REACH_SPEED_PX_S) since
+        # it was last seen, with half again to spare: a slow glow must not jump onto the LED lit 20 px away
+        reach = [gate if tr.mover else min(gate, max(REACH_MIN_PX, 1.5 * (float(np.hypot(*tr.velocity()))
+                                                                         + REACH_SPEED_PX_S) * (t - tr.t1)))
+                 for tr in live]
         pairs = sorted((float(np.hypot(*(p - xy))), i, j) for i, (xy, _) in enumerate(blobs)
                        for j, p in enumerate(at))
         out, taken = [None] * len(blobs), set()
         for d, i, j in pairs:
             if d >= gate:
                 break
-            if out[i] is None and j not in taken and (not live[j].mover or _off_line(blobs[i][0], at[j], vel[j])
-                                                       < MOVER_GATE_PX):
+            if out[i] is None and j not in taken and d < reach[j] and (
+                    not live[j].mover or _off_line(blobs[i][0], at[j], vel[j]) < MOVER_GATE_PX):
                 out[i] = live[j]
                 taken.add(j)
         return out

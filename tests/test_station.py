@@ -105,8 +105,9 @@ def test_a_doubtful_light_just_before_the_painting_does_not_join_the_message(tmp
             cv2.circle(frame, (int(80 + 60 * k), int(280 + 25 * np.sin(14 * k))), 3, (255, 255, 255), -1)
         st.feed(t, frame)
     st.finish(t)
-    # read only doubtfully, or confidently as nothing painted: either way dropped, not a character
-    assert any("light at 2.0-" in ln and "not taken as a character" in ln for ln in lines), lines
+    # read only doubtfully or confidently as nothing painted, or dropped as lit up moving: not a character
+    assert any(ln.startswith(("light at 2.0", "light at 2.1")) and ("not taken as a character" in ln or "lit up moving"
+                                                                  in ln) for ln in lines), lines
     assert [m.text for m in st.messages] == ["V"] and [a.message for a in st.alarms] == ["V"]
 
 
