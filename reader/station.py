@@ -274,6 +274,8 @@ class Station:
         self.fixed_threshold = threshold  # None: follow the sensor's noise (see `_auto_threshold`)
         self.threshold = threshold or AUTO_THRESHOLD[1]
         self.noise = None  # robust spread of the frame minus the background (half-resolution brightness)
+        self.noise_peak = None  # the same for the brightest of each 2x2 pixels
+        self.faint_threshold = self.threshold
         self.min_on_s, self.lone_on_s, self.mover_s, self.fixed_s = min_on_s, lone_on_s, mover_s, fixed_s
         self.log = log or (lambda msg: None)
         self.shape = None
@@ -309,8 +311,10 @@ class Station:
         peak = _brightest(frame)
         if self.bg is None:
             self._start(frame, small, peak)
-        if self.fixed_threshold is None and self.frames % NOISE_EVERY == 0:
-            self._auto_threshold(small)
+        if self.frames % NOISE_EVERY == 0:
+            if self.fixed_threshold is None:
+                self._auto_threshold(small)
+            self._faint_threshold(peak)
         diff = cv2.subtract(small, cv2.convertScaleAbs(self.bg))
         lit = cv2.threshold(diff, self.threshold, 255, cv2.THRESH_BINARY)[1]
         # a light already followed may go on where only the brightest of its pixels stand out (a far LED),
@@ -321,7 +325,7 @@ class Station:
         for tr in self.tracks:
             if t - tr.t1 < 0.25:
                 cv2.circle(followed, (int(tr.xy[-1][0]), int(tr.xy[-1][1])), int(gate), 255, -1)
-        faint = cv2.bitwise_or(lit, cv2.bitwise_and(followed, cv2.threshold(faint_diff, self.threshold, 255,
+        faint = cv2.bitwise_or(lit, cv2.bitwise_and(followed, cv2.threshold(faint_diff, self.faint_threshold, 255,
                                                                             cv2.THRESH_BINARY)[1]))
         near = cv2.dilate(faint, np.ones((7, 7), np.uint8))
         cv2.accumulateWeighted(small, self.bg, 0.05, mask=cv2.bitwise_not(near))
@@ -351,6 +355,15 @@ class Station:
         self.noise = spread if self.noise is None else 0.8 * self.noise + 0.2 * spread
         lo, hi = AUTO_THRESHOLD
         self.threshold = int(np.clip(round(NOISE_K * self.noise), lo, hi))
+
+    def _faint_threshold(self, peak: np.ndarray) -> None:
+        """A followed light goes on where the brightest of its 2x2 pixels stands the threshold, or NOISE_K of
+        that image's own noise spreads (about 1.4 times the mean's), above its background: in a very noisy
+        sky the threshold's cap would otherwise let noise through around every light."""
+        d = peak[::4, ::4].astype(np.float32) - self.bgp[::4, ::4]
+        spread = 1.4826 * float(np.median(np.abs(d - np.median(d))))
+        self.noise_peak = spread if self.noise_peak is None else 0.8 * self.noise_peak + 0.2 * spread
+        self.faint_threshold = int(min(254, max(self.threshold, round(NOISE_K * self.noise_peak))))
 
     def _follow(self, t: float, frame: np.ndarray, lit: np.ndarray, faint: np.ndarray, weight: np.ndarray,
                 gate: float) -> None:
