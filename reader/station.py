@@ -111,6 +111,7 @@ def _message_text(symbols: list[str]) -> str:
     return " ".join(out.split())
 
 
+JITTER_PX = 1.0  # a dim light's mean position per BIN_S wanders this far (half resolution) standing still
 BIN_S = 0.1  # a track's path is judged on its mean position per this many seconds (a dim light's centroid jitters)
 
 
@@ -242,7 +243,7 @@ class Track:
             return False
         v = np.linalg.norm(np.diff(p, axis=0), axis=1) / np.diff(tb)
         usual = float(np.median(v[2:]))
-        return usual >= LINK_SPEED_PX_S and min(v[0], v[1]) > 0.5 * usual
+        return usual >= LINK_SPEED_PX_S and min(v[0], v[1]) > max(0.5 * usual, JITTER_PX / BIN_S)
 
     def started_from_rest(self, first_s: float = 0.25) -> bool:
         """Its first `first_s` (after it lit away from the frame's edge) it moved less than a third as fast
