@@ -361,6 +361,29 @@ def test_a_light_that_flickers_along_a_line_is_judged_with_the_pieces_it_carries
     assert not curve[-1].steady_mover(2.5)
 
 
+@pytest.mark.parametrize("case", ["far LED lit at rest", "passer-by lit at speed"])
+def test_a_dim_light_lit_at_rest_whose_centre_wanders_did_not_light_up_moving(case):
+    """A stroke 24 m away moves about 7 half-resolution px/s; standing still for its first 0.3 s its dim
+    centre wanders 0.6 px from frame to frame, so its first steps of 0.1 s look as fast as half its later
+    speed (the far probe's N was dropped whole as a light that lit up moving). A light that comes into view at
+    speed moves several pixels per step."""
+    import numpy as np
+
+    from reader.station import Track
+
+    rng = np.random.default_rng(3)
+    ts = np.arange(0, 3.0, 1 / 30)
+    if case == "far LED lit at rest":
+        x = np.where(ts < 0.3, 0.0, 7.0 * (ts - 0.3))
+    else:
+        x = 40.0 * ts
+    xy = np.column_stack([200 + x, 100 + 0 * x]) + rng.normal(0, 0.6, (len(ts), 2))
+    tr = Track(0.0, xy[0], (0, 0, 1, 1))
+    for t, p in zip(ts[1:], xy[1:]):
+        tr.add(t, p, (0, 0, 1, 1))
+    assert tr.lit_at_speed() == (case == "passer-by lit at speed")
+
+
 @pytest.mark.parametrize("start", ["at speed mid-frame", "from rest"])
 def test_a_light_on_a_long_straight_line_is_a_mover_unless_it_started_from_rest(start):
     import numpy as np
