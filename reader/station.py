@@ -10,8 +10,8 @@ not a passer-by; a light that keeps moving steadily along a straight line for
 slows to a stop at its ends. A light that lights again where a moving light that went out would be by
 now carries on from it (a dim glow flickering about the threshold is one light), and a light known not
 to be the drone continues only along its own line, so it never takes over the LED lit beside it.
-`threshold` None follows the sensor: 8 noise spreads above the background, within 20..50. Once a character has been read, new tracks far from where the drone paints
-are ignored. Each track keeps its own small patches of light, so a character's composite holds only the
+`threshold` None follows the sensor: 8 noise spreads above the background, within 20..50. Once a
+character has been read, new tracks far from where the drone paints are ignored. Each track keeps its own small patches of light, so a character's composite holds only the
 painting light.
 
 Timing: a character ends after `char_gap_s` of darkness (the planner keeps the LED off longer than that

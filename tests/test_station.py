@@ -187,33 +187,42 @@ def _ease(u):
     return 10 * u**3 - 15 * u**4 + 6 * u**5
 
 
-@pytest.mark.parametrize("glide", [(2.9, 3.8), (3.0, 4.3)])
-def test_a_glow_that_lights_up_moving_beside_the_letter_is_not_a_stroke(glide):
-    """A passing aircraft's dim glow rises over the threshold beside the letter, already moving, for 0.9 or
-    1.3 s in the dark between two characters (the bench's yaw35-8m video once joined T, U, V and W so).
-    Longer than a flash, it would have held the character open; the drone starts every stroke at rest."""
+def _drawn_spans(lights_at, seconds: float = 7.5, fps: float = 30.0) -> tuple[list, list]:
+    """Feed a station 640x360 frames with a small white light at each point `lights_at(t)` gives; return
+    the span (t0, t1) of every light it cut (logged whatever the reader made of it) and its log lines."""
     import re
 
     import numpy as np
 
     lines = []
     st = Station(default_reader(), station="s", message_gap_s=1e9, log=lines.append)
-    fps = 30.0
-    for i in range(int(7.5 * fps)):
+    for i in range(int(seconds * fps)):
         t = i / fps
         f = np.zeros((360, 640, 3), np.uint8)
-        lights = []
-        if 1.0 <= t <= 2.5:  # the first stroke: down a line
-            lights.append((300, 120 + 120 * _ease((t - 1.0) / 1.5)))
-        if glide[0] <= t <= glide[1]:  # the glow, gliding left above the letter at 40 px/s
-            lights.append((360 - 40 * (t - glide[0]), 100))
-        if 4.6 <= t <= 6.1:  # the next character's stroke: across
-            lights.append((250 + 120 * _ease((t - 4.6) / 1.5), 180))
-        for x, y in lights:
+        for x, y in lights_at(t):
             cv2.circle(f, (int(x), int(y)), 3, (255, 255, 255), -1)
         st.feed(t, f)
-    st.finish(7.5)
+    st.finish(seconds)
     spans = [tuple(float(v) for v in m.groups()) for ln in lines if (m := re.search(r" at ([\d.]+)-([\d.]+)s ", ln))]
+    return spans, lines
+
+
+@pytest.mark.parametrize("glide", [(2.9, 3.8), (3.0, 4.3)])
+def test_a_glow_that_lights_up_moving_beside_the_letter_is_not_a_stroke(glide):
+    """A passing aircraft's dim glow rises over the threshold beside the letter, already moving, for 0.9 or
+    1.3 s in the dark between two characters (the bench's yaw35-8m video once joined T, U, V and W so).
+    Longer than a flash, it would have held the character open; the drone starts every stroke at rest."""
+    def lights(t):
+        out = []
+        if 1.0 <= t <= 2.5:  # the first stroke: down a line
+            out.append((300, 120 + 120 * _ease((t - 1.0) / 1.5)))
+        if glide[0] <= t <= glide[1]:  # the glow, gliding left above the letter at 40 px/s
+            out.append((360 - 40 * (t - glide[0]), 100))
+        if 4.6 <= t <= 6.1:  # the next character's stroke: across
+            out.append((250 + 120 * _ease((t - 4.6) / 1.5), 180))
+        return out
+
+    spans, lines = _drawn_spans(lights)
     assert spans == [(1.0, 2.5), (4.6, 6.1)], lines
     assert any("lit up moving" in ln for ln in lines), lines
 
@@ -225,32 +234,17 @@ def test_a_flash_beside_the_letter_in_the_gap_is_not_part_of_the_character(flash
     same in drawn frames: a stroke, a 0.25 s flash beside it, then a stroke 2 s after the first. A light
     that is gone within 0.5 s and did not carry on from where the painting light was last seen is a flash:
     it neither ends the gap nor enters the composite."""
-    import numpy as np
-
-    def frame(points):
-        f = np.zeros((360, 640, 3), np.uint8)
-        for x, y in points:
-            cv2.circle(f, (int(x), int(y)), 3, (255, 255, 255), -1)
-        return f
-
-    import re
-
-    lines = []
-    st = Station(default_reader(), station="s", message_gap_s=1e9, log=lines.append)
-    fps = 30.0
-    for i in range(int(7.5 * fps)):
-        t = i / fps
-        lights = []
+    def lights(t):
+        out = []
         if 1.0 <= t <= 2.5:  # the first stroke: down a line (from rest to rest, as the drone paints)
-            lights.append((300, 120 + 120 * _ease((t - 1.0) / 1.5)))
+            out.append((300, 120 + 120 * _ease((t - 1.0) / 1.5)))
         if flash[0] <= t <= flash[1]:  # the flash, beside the top of the line
-            lights.append((330, 110))
+            out.append((330, 110))
         if 4.5 <= t <= 6.0:  # the next character's stroke: across
-            lights.append((250 + 120 * _ease((t - 4.5) / 1.5), 180))
-        st.feed(t, frame(lights))
-    st.finish(7.5)
-    # each light the station cut is logged with its span, whatever the reader made of it
-    spans = [tuple(float(v) for v in m.groups()) for ln in lines if (m := re.search(r" at ([\d.]+)-([\d.]+)s ", ln))]
+            out.append((250 + 120 * _ease((t - 4.5) / 1.5), 180))
+        return out
+
+    spans, lines = _drawn_spans(lights)
     assert spans == [(1.0, 2.5), (4.5, 6.0)], lines
 
 
