@@ -54,7 +54,7 @@ NOISE_K, AUTO_THRESHOLD, NOISE_EVERY = 8.0, (20, 50), 10
 LINK_GAP_S, LINK_SPEED_PX_S, LINK_OWN_S, LINEAGE_S = 1.0, 4.0, 0.3, 10.0
 MOVER_GATE_PX = 6.0  # a known mover or lamp continues only this near where it should be (half resolution)
 # any other light at most REACH_MIN_PX from where it was, or 1.5 x (its speed + REACH_SPEED_PX_S) x the time since
-REACH_MIN_PX, REACH_SPEED_PX_S = 8.0, 20.0
+REACH_MIN_PX, REACH_SPEED_PX_S = 8.0, 50.0
 
 
 def parse_threshold(value, source: str = "--threshold") -> int | None:
