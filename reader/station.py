@@ -2,17 +2,19 @@
 LED-off gaps, composite and read each character, assemble the message and raise one alarm per message.
 
 Which light is the LED: every light above the background is tracked from frame to frame (nearest blob
-within a gate). A track becomes part of the painting once it has shone for `lone_on_s`, or `min_on_s` beside
-the character being painted (a blinking beacon flashes shorter); lights that stay put (a street light, flickering or not) are learnt into a
-static-light map and ignored; a light that comes in over the frame's edge must first prove it is
-not a passer-by; a light that keeps moving steadily along a straight line for
+within a gate). A light starts on the half-resolution image (the mean of each 2x2 pixels) and, once
+followed, goes on where only the brightest of its 2x2 pixels stands out (a far LED is a point a pixel
+wide). A track becomes part of the painting once it has shone for `lone_on_s`, or `min_on_s` beside the
+character being painted (a blinking beacon flashes shorter); lights that stay put (a street light,
+flickering or not) are learnt into a static-light map and ignored; a light that comes in over the frame's
+edge must first prove it is not a passer-by; a light that keeps moving steadily along a straight line for
 `mover_s` (headlights, a passing aircraft) is dropped with everything it drew, since a painted stroke
 slows to a stop at its ends. A light that lights again where a moving light that went out would be by
 now carries on from it (a dim glow flickering about the threshold is one light), and a light known not
 to be the drone continues only along its own line, so it never takes over the LED lit beside it.
-`threshold` None follows the sensor: 8 noise spreads above the background, within 20..50. Once a
-character has been read, new tracks far from where the drone paints are ignored. Each track keeps its own small patches of light, so a character's composite holds only the
-painting light.
+`threshold` None follows the sensor: 8 noise spreads above the background, within AUTO_THRESHOLD. Once
+a character has been read, new tracks far from where the drone paints are ignored. Each track keeps its
+own small patches of light, so a character's composite holds only the painting light.
 
 Timing: a character ends after `char_gap_s` of darkness (the planner keeps the LED off longer than that
 between characters, and shorter inside one). To alarm quickly, after `peek_s` of darkness the station
