@@ -133,17 +133,30 @@ def test_the_painting_light_is_not_lost_to_a_dim_passing_light_beside_it(conditi
     assert out["gesture"] == symbol and out["read"] == symbol, out
 
 
-@pytest.mark.parametrize("index, symbol", [(1, "B"), (4, "E")])
+@pytest.mark.parametrize("index, symbol", [(1, "B"), (4, "E"), (13, "N")])
 def test_a_far_led_is_found_on_the_brightest_of_each_four_pixels(index, symbol):
     """Trials of `datasets/conditions/probes/far.json` (seed 1: a 1 m letter 24 m away through a 50-70 deg
     lens). The LED is a point a pixel or two wide, and the station found lights on the mean of each 2x2
     pixels, which divided its peak by 2-3: the B was not seen at all and the E lost a stroke (read F). On
-    the brightest of the four pixels both are read."""
+    the brightest of the four pixels both are read. The N, lit at rest, was dropped whole as a light that
+    lit up moving: its dim centre wandered as far per 0.1 s as half its later speed."""
     from reader.roundtrip import run_trial
 
     cond = json.loads((Path(__file__).parent.parent / "datasets/conditions/probes/far.json").read_text())
     out = run_trial({"index": index, "seed": 1, "symbol": symbol, "keep_images": False, "conditions": cond})
     assert out["distance_m"] > 23 and out["gesture"] == symbol and out["read"] == symbol, out
+
+
+def test_a_light_leaving_a_corner_at_a_low_frame_rate_is_followed():
+    """Trial 15 of seed 1 of the default conditions filmed at 4-6 fps: leaving a corner of the P, the LED
+    moved 13 px (half resolution) in one frame while its speed over the last 0.5 s was near 0. A track's
+    reach allowed 20 px/s of speeding up (8 px here), the light was lost and the P read as nothing."""
+    from reader.roundtrip import run_trial
+
+    cond = json.loads((Path(__file__).parent.parent / "datasets/conditions/default.json").read_text())
+    cond["fps"] = [4.0, 6.0]
+    out = run_trial({"index": 15, "seed": 1, "symbol": "P", "keep_images": False, "conditions": cond})
+    assert out["gesture"] == "P" and out["read"] == "P", out
 
 
 @pytest.mark.parametrize("conditions, index, symbol", [("hard", 66, "2"), ("extreme", 36, "heart")])
