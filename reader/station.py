@@ -54,6 +54,7 @@ NOISE_K, AUTO_THRESHOLD, NOISE_EVERY = 8.0, (20, 50), 10
 # would be by then carries on from it (and is judged with it after LINK_OWN_S of its own; the lights it
 # carries on from are kept LINEAGE_S)
 LINK_GAP_S, LINK_SPEED_PX_S, LINK_OWN_S, LINEAGE_S = 1.0, 4.0, 0.3, 10.0
+LIVE_S = 0.25  # a track not seen for this long has gone out
 MOVER_GATE_PX = 6.0  # a known mover or lamp continues only this near where it should be (half resolution)
 # any other light at most REACH_MIN_PX from where it was, or 1.5 x (its speed + REACH_SPEED_PX_S) x the time since
 REACH_MIN_PX, REACH_SPEED_PX_S = 8.0, 50.0
@@ -144,14 +145,35 @@ def _off_line(xy, at, v) -> float:
     return float(abs(d[0] * v[1] - d[1] * v[0]) / speed) if speed >= LINK_SPEED_PX_S else float(np.hypot(*d))
 
 
+def _half(frame: np.ndarray, interpolation: int) -> np.ndarray:
+    """The frame at 1/SCALE resolution (resized with `interpolation`), each pixel its brightest channel."""
+    b, g, r = cv2.split(cv2.resize(frame, (frame.shape[1] // SCALE, frame.shape[0] // SCALE),
+                                   interpolation=interpolation))
+    return cv2.max(cv2.max(b, g), r)
+
+
 def _brightest(frame: np.ndarray) -> np.ndarray:
     """Each half-resolution pixel as the brightest channel of the brightest of the SCALE x SCALE pixels it
     stands for. A far LED is a point a pixel or two wide: their mean divides its peak by 2-3, while a wide
     glow keeps its level either way."""
-    top = cv2.dilate(frame, np.ones((SCALE, SCALE), np.uint8), anchor=(0, 0))
-    b, g, r = cv2.split(cv2.resize(top, (frame.shape[1] // SCALE, frame.shape[0] // SCALE),
-                                   interpolation=cv2.INTER_NEAREST))
-    return cv2.max(cv2.max(b, g), r)
+    return _half(cv2.dilate(frame, np.ones((SCALE, SCALE), np.uint8), anchor=(0, 0)), cv2.INTER_NEAREST)
+
+
+def _weighted_centre(weight: np.ndarray, x: int, y: int) -> tuple[float, float]:
+    """The centre of the patch `weight` (whose top-left pixel is (x, y)) weighted by it; its middle if all 0."""
+    h, w = weight.shape
+    tot = float(weight.sum())
+    if tot <= 0:
+        return x + (w - 1) / 2, y + (h - 1) / 2
+    return x + float(weight.sum(axis=0) @ np.arange(w)) / tot, y + float(weight.sum(axis=1) @ np.arange(h)) / tot
+
+
+def _sky_noise(img: np.ndarray, bg: np.ndarray, before: float | None) -> float:
+    """The robust spread (MAD) of `img` minus its background `bg` over a grid of pixels, smoothed with the
+    spread measured `before` (None: the first measure)."""
+    d = img[::4, ::4].astype(np.float32) - bg[::4, ::4]
+    spread = 1.4826 * float(np.median(np.abs(d - np.median(d))))
+    return spread if before is None else 0.8 * before + 0.2 * spread
 
 
 class Track:
@@ -308,9 +330,7 @@ class Station:
             return
         self.frames += 1
         self.last_t = t
-        b, g, r = cv2.split(cv2.resize(frame, (frame.shape[1] // SCALE, frame.shape[0] // SCALE),
-                                       interpolation=cv2.INTER_AREA))
-        small = cv2.max(cv2.max(b, g), r)
+        small = _half(frame, cv2.INTER_AREA)
         peak = _brightest(frame)
         if self.bg is None:
             self._start(frame, small, peak)
@@ -325,9 +345,8 @@ class Station:
         gate = max(12.0, 0.05 * lit.shape[1])
         faint_diff = cv2.subtract(peak, cv2.convertScaleAbs(self.bgp))
         followed = np.zeros_like(lit)
-        for tr in self.tracks:
-            if t - tr.t1 < 0.25:
-                cv2.circle(followed, (int(tr.xy[-1][0]), int(tr.xy[-1][1])), int(gate), 255, -1)
+        for tr in self._live(t):
+            cv2.circle(followed, (int(tr.xy[-1][0]), int(tr.xy[-1][1])), int(gate), 255, -1)
         faint = cv2.bitwise_or(lit, cv2.bitwise_and(followed, cv2.threshold(faint_diff, self.faint_threshold, 255,
                                                                             cv2.THRESH_BINARY)[1]))
         near = cv2.dilate(faint, np.ones((7, 7), np.uint8))
@@ -353,9 +372,7 @@ class Station:
         a far LED through a long lens is faint, but the sky behind it is quiet. The spread (MAD) is that of
         the frame minus the background over a grid of pixels, smoothed over time. Until the background has
         settled (its first NOISE_EVERY frames) the threshold is the highest."""
-        d = small[::4, ::4].astype(np.float32) - self.bg[::4, ::4]
-        spread = 1.4826 * float(np.median(np.abs(d - np.median(d))))
-        self.noise = spread if self.noise is None else 0.8 * self.noise + 0.2 * spread
+        self.noise = _sky_noise(small, self.bg, self.noise)
         lo, hi = AUTO_THRESHOLD
         self.threshold = int(np.clip(round(NOISE_K * self.noise), lo, hi))
 
@@ -363,9 +380,7 @@ class Station:
         """A followed light goes on where the brightest of its 2x2 pixels stands the threshold, or NOISE_K of
         that image's own noise spreads (about 1.4 times the mean's), above its background: in a very noisy
         sky the threshold's cap would otherwise let noise through around every light."""
-        d = peak[::4, ::4].astype(np.float32) - self.bgp[::4, ::4]
-        spread = 1.4826 * float(np.median(np.abs(d - np.median(d))))
-        self.noise_peak = spread if self.noise_peak is None else 0.8 * self.noise_peak + 0.2 * spread
+        self.noise_peak = _sky_noise(peak, self.bgp, self.noise_peak)
         self.faint_threshold = int(min(254, max(self.threshold, round(NOISE_K * self.noise_peak))))
 
     def _follow(self, t: float, frame: np.ndarray, lit: np.ndarray, faint: np.ndarray, weight: np.ndarray,
@@ -381,10 +396,7 @@ class Station:
             x, y, w, h, area = stats[k]
             if area >= 2:
                 own = labels[y:y + h, x:x + w] == k
-                wgt = np.where(own, weight[y:y + h, x:x + w], 0).astype(np.float32)
-                tot = float(wgt.sum())
-                cx, cy = (x + float(wgt.sum(axis=0) @ np.arange(w)) / tot, y + float(wgt.sum(axis=1) @ np.arange(h)) / tot) \
-                    if tot > 0 else (x + (w - 1) / 2, y + (h - 1) / 2)
+                cx, cy = _weighted_centre(np.where(own, weight[y:y + h, x:x + w], 0).astype(np.float32), x, y)
                 pad = 10
                 blobs.append(((cx, cy), (max(0, (x - pad) * SCALE), max(0, (y - pad) * SCALE),
                                          min(W, (x + w + pad) * SCALE), min(H, (y + h + pad) * SCALE))))
@@ -409,8 +421,8 @@ class Station:
                     best.from_edge = best.from_edge or best.prev.lineage()[0].from_edge
                 # ... and so is a light that lights beside one passing by from the edge (a car's other lamp)
                 best.from_edge = best.from_edge or any(
-                    o.from_edge and t - o.t1 < 0.25 and o.moving() and np.hypot(o.xy[-1][0] - cx, o.xy[-1][1] - cy) < gate
-                    for o in self.tracks)
+                    o.from_edge and o.moving() and np.hypot(o.xy[-1][0] - cx, o.xy[-1][1] - cy) < gate
+                    for o in self._live(t))
                 self.tracks.append(best)
             else:
                 best.add(t, (cx, cy), box)
@@ -460,11 +472,11 @@ class Station:
             if self.message is not None and not self.message.chars:
                 self.message.t0 = round(self.char_t0, 1)
         for tr in self.tracks:
-            if t - tr.t1 >= 0.25 and not tr.mover and tr.fixed(FIXED_PX_LONG):
+            if t - tr.t1 >= LIVE_S and not tr.mover and tr.fixed(FIXED_PX_LONG):
                 self._went_out_still(tr)
-        gone = [tr for tr in self.tracks if t - tr.t1 >= 0.25]
+        gone = [tr for tr in self.tracks if t - tr.t1 >= LIVE_S]
         self.ended = [tr for tr in self.ended if t - tr.t1 <= LINK_GAP_S] + [tr for tr in gone if tr.moving()]
-        self.tracks = [tr for tr in self.tracks if t - tr.t1 < 0.25 and len(tr.ts) < 100_000]
+        self.tracks = [tr for tr in self._live(t) if len(tr.ts) < 100_000]
         self.still_spots = [sp for sp in self.still_spots if t - sp[3] < STILL_SPOT_GAP_S]
         if self.char_tracks:
             lit_t = max(tr.t1 for tr in self.char_tracks)
@@ -476,13 +488,17 @@ class Station:
             if self.message is not None and not self.message.chars:
                 self.message = None
 
+    def _live(self, t: float) -> list[Track]:
+        """The tracks seen within the last LIVE_S."""
+        return [tr for tr in self.tracks if t - tr.t1 < LIVE_S]
+
     def _match(self, t: float, blobs: list, gate: float) -> list:
         """For each blob ((x, y), box), the live track it continues, or None: the closest pairs first (a new
         light lit beside a passing one must not take over the passing one's track), within the gate of where
         the track was last seen; a light already known not to be the drone (a steady mover or a lamp) only
         within MOVER_GATE_PX of its line (of its spot, for a lamp): a mover's dim glow that dropped under
         the threshold for a frame must not take over the LED lighting up beside its line."""
-        live = [tr for tr in self.tracks if t - tr.t1 < 0.25]
+        live = self._live(t)
         vel = [tr.velocity() if tr.mover else np.zeros(2) for tr in live]
         at = [np.asarray(tr.xy[-1]) + v * (t - tr.t1) for tr, v in zip(live, vel)]
         # ... and no farther than the track could have gone at its own speed (plus REACH_SPEED_PX_S) since
@@ -507,7 +523,7 @@ class Station:
         speed and heading (a dim light flickering about the threshold: an aircraft's glow between flashes),
         or None. A painted stroke ends at rest, so the next stroke never carries on from it."""
         best, bd = None, gate / 2
-        gone = [tr for tr in self.tracks if t - tr.t1 >= 0.25 and tr.moving()]
+        gone = [tr for tr in self.tracks if t - tr.t1 >= LIVE_S and tr.moving()]
         for tr in self.ended + gone:  # (the tracks that went out this frame join `ended` after it)
             d = float(np.hypot(*(np.asarray(tr.xy[-1]) + tr.velocity() * (t - tr.t1) - (x, y))))
             if d < bd:
@@ -552,7 +568,7 @@ class Station:
         """A light beside the character that went out within `lone_on_s` and did not carry on from the
         character's light: a beacon's flash passing the letter, not a stroke (every planned stroke is lit for
         over a second). Dropped with its light, so the darkness since the character's last stroke goes on."""
-        return t - tr.t1 >= 0.25 and tr.on_s < self.lone_on_s and not tr.continues
+        return t - tr.t1 >= LIVE_S and tr.on_s < self.lone_on_s and not tr.continues
 
     def _continues(self, tr: Track, gate: float) -> bool:
         """Did `tr` light up within a quarter second and two gates of where the character's light was last

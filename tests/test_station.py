@@ -192,8 +192,6 @@ def _ease(u):
 def _drawn_spans(lights_at, seconds: float = 7.5, fps: float = 30.0) -> tuple[list, list]:
     """Feed a station 640x360 frames with a small white light at each point `lights_at(t)` gives; return
     the span (t0, t1) of every light it cut (logged whatever the reader made of it) and its log lines."""
-    import re
-
     import numpy as np
 
     lines = []
