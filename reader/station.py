@@ -7,11 +7,13 @@ followed, goes on where only the brightest of its 2x2 pixels stands out (a far L
 wide). A track becomes part of the painting once it has shone for `lone_on_s`, or `min_on_s` beside the
 character being painted (a blinking beacon flashes shorter); lights that stay put (a street light,
 flickering or not) are learnt into a static-light map and ignored; a light that comes in over the frame's
-edge must first prove it is not a passer-by; a light that keeps moving steadily along a straight line for
+edge must first prove it is not a passer-by (so must one lit beside such a light, until it shows it does
+not move with it: a car's other lamp does); a light that keeps moving steadily along a straight line for
 `mover_s` (headlights, a passing aircraft) is dropped with everything it drew, since a painted stroke
 slows to a stop at its ends. A light that lights again where a moving light that went out would be by
-now carries on from it (a dim glow flickering about the threshold is one light), and a light known not
-to be the drone continues only along its own line, so it never takes over the LED lit beside it.
+now, on the line of its last second, carries on from it (a dim glow flickering about the threshold is one
+light), and a light known not to be the drone continues only along its own line, so it never takes over
+the LED lit beside it.
 `threshold` None follows the sensor: 8 noise spreads above the background, within AUTO_THRESHOLD. Once
 a character has been read, new tracks far from where the drone paints are ignored. Each track keeps its
 own small patches of light, so a character's composite holds only the painting light.
@@ -48,8 +50,9 @@ STILL_SPOT_PX, STILL_SPOT_GAP_S = 5.0, 2.0
 # lamp's centroid jitters by up to 3-4 px
 FIXED_PX, FIXED_PX_LONG = 2.5, 4.0
 # the automatic light threshold (8-bit brightness above the background): NOISE_K noise spreads, within these
-# bounds, re-measured every NOISE_EVERY frames
-NOISE_K, AUTO_THRESHOLD, NOISE_EVERY = 8.0, (20, 50), 10
+# bounds, re-measured every NOISE_EVERY frames. 30 m away the LED stands 30-40 above a quiet sky (8 noise
+# spreads: 11-15); a floor of 20 lost its strokes
+NOISE_K, AUTO_THRESHOLD, NOISE_EVERY = 8.0, (12, 50), 10
 # a light that lights again within LINK_GAP_S where a light moving at >= LINK_SPEED_PX_S (half-resolution)
 # would be by then carries on from it (and is judged with it after LINK_OWN_S of its own; the lights it
 # carries on from are kept LINEAGE_S)
@@ -190,6 +193,7 @@ class Track:
         self.checked_s = 0.0
         self.still_s = 0.0  # how long a flickering light shone still at this spot before this track began
         self.prev = None  # the moving light this one carries on from, after a gap (a dim light that flickers)
+        self.companion = None  # the passer-by from the edge it lit beside (a car's other lamp?), until judged
         self.carries_char = False  # taken as painting where the character's light was just lost
         self.start_judged = False
 
@@ -215,6 +219,25 @@ class Track:
         ts, p = np.asarray(self.ts), np.asarray(self.xy, float)
         i = int(np.searchsorted(ts, ts[-1] - last_s))
         return (p[-1] - p[i]) / (ts[-1] - ts[i]) if ts[-1] > ts[i] else np.zeros(2)
+
+    def heading(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """Where it would be at `t` and its velocity (half-resolution px/s), fitted by least squares to its
+        positions over its last second (its last three if that second holds under 0.3 s of them), the lights
+        it carries on from included: a flickering glow's pieces may be two frames long, and the velocity
+        between two jittering points swings by tens of degrees."""
+        line = self.lineage()
+        ts = np.concatenate([tr.ts for tr in line])
+        p = np.concatenate([np.asarray(tr.xy, float) for tr in line])
+        for last_s in (1.0, 3.0):
+            sel = ts >= ts[-1] - last_s
+            if ts[sel][-1] - ts[sel][0] >= 0.3:
+                break
+        ts, p = ts[sel], p[sel]
+        dt = ts - ts.mean()
+        if dt.max() - dt.min() < 0.3:
+            return np.asarray(self.xy[-1], float) + self.velocity() * (t - self.t1), self.velocity()
+        v = dt @ (p - p.mean(axis=0)) / float(dt @ dt)
+        return p.mean(axis=0) + v * (t - ts.mean()), v
 
     def moving(self) -> bool:
         """Has it lately moved at LINK_SPEED_PX_S or more (a light that others may carry on from)?"""
@@ -419,10 +442,13 @@ class Station:
                     best.prev = self._carries_on(t, cx, cy, gate)
                 if best.prev is not None:
                     best.from_edge = best.from_edge or best.prev.lineage()[0].from_edge
-                # ... and so is a light that lights beside one passing by from the edge (a car's other lamp)
-                best.from_edge = best.from_edge or any(
-                    o.from_edge and o.moving() and np.hypot(o.xy[-1][0] - cx, o.xy[-1][1] - cy) < gate
-                    for o in self._live(t))
+                # ... and so is a light that lights beside one passing by from the edge (a car's other lamp),
+                # until it shows it does not move with it
+                if not best.from_edge:
+                    best.companion = min((o for o in self._live(t) if o.from_edge and o.moving() and np.hypot(
+                        o.xy[-1][0] - cx, o.xy[-1][1] - cy) < gate), default=None,
+                        key=lambda o: np.hypot(o.xy[-1][0] - cx, o.xy[-1][1] - cy))
+                    best.from_edge = best.companion is not None
                 self.tracks.append(best)
             else:
                 best.add(t, (cx, cy), box)
@@ -431,6 +457,13 @@ class Station:
             x0, y0, x1, y1 = box
             best.patches.append((x0, y0, cv2.subtract(frame[y0:y1, x0:x1], cv2.convertScaleAbs(self.bg3[y0:y1, x0:x1]))))
         for tr in self.tracks:
+            if tr.companion is not None and tr.on_s >= self.lone_on_s:
+                # a car's other lamp moves with it; the LED lit beside a passing car starts from rest
+                v = tr.companion.velocity()
+                if np.hypot(*(tr.velocity() - v)) > 0.5 * np.hypot(*v):
+                    tr.from_edge = False
+                    self.log(f"light at {tr.t0:.1f}s does not move with the passer-by it lit beside")
+                tr.companion = None
             # a lamp is judged after `fixed_s` on the spot: the LED starts each stroke from rest and, far
             # away, may cross only a few pixels in its first half second
             # ... within 2.5 px; one that has shone 3 s may have jittered 4 px (a flickering lamp's centroid)
@@ -525,8 +558,9 @@ class Station:
         best, bd = None, gate / 2
         gone = [tr for tr in self.tracks if t - tr.t1 >= LIVE_S and tr.moving()]
         for tr in self.ended + gone:  # (the tracks that went out this frame join `ended` after it)
-            d = float(np.hypot(*(np.asarray(tr.xy[-1]) + tr.velocity() * (t - tr.t1) - (x, y))))
-            if d < bd:
+            at, v = tr.heading(t)
+            d = float(np.hypot(*(at - (x, y))))
+            if d < bd and _off_line((x, y), at, v) < MOVER_GATE_PX:
                 best, bd = tr, d
         node = best
         while node is not None and node.prev is not None:  # what it carries on from is kept LINEAGE_S

@@ -446,3 +446,39 @@ def test_a_cars_second_lamp_lit_beside_the_first_is_part_of_the_passer_by(tmp_pa
         st.feed(t, frame)
     st.finish(t)
     assert [m.text for m in st.messages] == ["SOS"] and [a.rule for a in st.alarms] == ["SOS"]
+
+
+def test_a_stroke_lit_beside_a_car_passing_in_from_the_edge_is_painting():
+    """A light that lights beside one passing in from the frame's edge may be the car's other lamp; the
+    bench's far-11m video lit K's first stroke 15 px from a faint headlight crossing the letter. Taken for
+    part of the car, it had to shine the 2.5 s asked of a passer-by and the K read I. A lamp of the car
+    moves with it; the LED starts its stroke from rest, and after half a second it is painting."""
+    def lights(t):
+        out = [(60 * t, 100)]  # the car, from the left edge at 60 px/s, passing above the letter
+        if 5.0 <= t <= 6.5:  # the stroke, lit 25 px from the car, down a line
+            out.append((320, 115 + 120 * _ease((t - 5.0) / 1.5)))
+        return out
+
+    spans, lines = _drawn_spans(lights)
+    assert spans == [(5.0, 6.5)], lines
+    assert any("does not move with the passer-by" in ln for ln in lines), lines
+
+
+def test_a_light_lit_off_a_flickering_passer_by_s_line_does_not_carry_on_from_it():
+    """A dim passer-by flickers about the threshold along its line (pieces of 0.4 s, 0.3 s apart, each
+    carrying on from the one before); its last piece is two frames long and the second is a pixel lower.
+    The velocity between those two points heads down at 45 deg. 0.9 s later the LED lights at rest where that
+    heading would have taken the glow, 55 px below its line (the bench's far-11m video lost H's first stroke
+    so). It carries on from nothing: a passer-by's glow is looked for along the line of its last second."""
+    def lights(t):
+        out = []
+        if t < 2.5 and (t % 0.7) < 0.4:  # the glow, in from the left edge at 60 px/s
+            out.append((60 * t, 100))
+        elif 2.8 <= t < 2.8 + 1.5 / 30:  # its last piece: two frames, the second a pixel lower
+            out.append((60 * t, 100 if t < 2.8 + 0.5 / 30 else 102))
+        if 3.7 <= t <= 5.2:  # the stroke, at rest where the two-frame heading points, then down a line
+            out.append((60 * (2.8 + 1 / 30) + 52, 154 + 100 * _ease((t - 3.7) / 1.5)))
+        return out
+
+    spans, lines = _drawn_spans(lights)
+    assert spans == [(3.7, 5.2)], lines
