@@ -40,6 +40,19 @@ class ReaderNet(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.head(self.features(x))
 
+    def for_inference(self) -> "ReaderNet":
+        """A copy for reading only: each batch norm folded into its convolution, weights in channels-last
+        order. The same outputs (to 1e-5) in about 40 % of the time on one CPU thread (2.1 -> 0.9 ms a
+        crop in batches of 256; `tools/bench_reader.py`)."""
+        import copy
+
+        from torch.nn.utils.fusion import fuse_conv_bn_eval
+
+        fast = copy.deepcopy(self).eval()
+        for st in fast.features:
+            st[0], st[1] = fuse_conv_bn_eval(st[0], st[1]), nn.Identity()
+        return fast.to(memory_format=torch.channels_last)
+
 
 @dataclass(frozen=True)
 class Reading:
@@ -62,10 +75,12 @@ class Reading:
 
 
 class Reader:
-    """A loaded CNN and the classes it outputs; `read` takes a composite image, `classify` crops."""
+    """A loaded CNN and the classes it outputs; `read` takes a composite image, `classify` crops. (It reads
+    with a folded copy of `net` made on first use: train the network before wrapping it.)"""
 
     def __init__(self, net: ReaderNet, classes=CLASSES, card: dict | None = None, aspect_gamma: float = 0.0):
         self.net = net.eval()
+        self._fast = None  # what `classify` runs: `ReaderNet.for_inference` of `net`, made on first use
         self.classes = tuple(classes)
         self.card = card or {}
         self.aspect_gamma = float(aspect_gamma)  # the crop normalisation it was trained with (locate.crop)
@@ -77,11 +92,13 @@ class Reader:
     #: held-out symbols; weight 10 reads 0.3 % and 0.772.
     NONE_PRIOR = 10.0
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def classify(self, crops: np.ndarray) -> np.ndarray:
         """Class probabilities (B, C) for crops (B, 64, 64) in 0..1, with the `none` prior (`NONE_PRIOR`)."""
+        if self._fast is None:
+            self._fast = self.net.for_inference() if isinstance(self.net, ReaderNet) else self.net
         x = torch.from_numpy(np.ascontiguousarray(crops, dtype=np.float32)).unsqueeze(1)
-        p = torch.softmax(self.net(x), dim=1).numpy()
+        p = torch.softmax(self._fast(x.contiguous(memory_format=torch.channels_last)), dim=1).numpy()
         if NONE in self.classes:
             p[:, self.classes.index(NONE)] *= self.NONE_PRIOR
             p /= p.sum(axis=1, keepdims=True)
