@@ -33,7 +33,7 @@ def register(sub) -> None:
                    help="raise an alarm only if every character was read at least this sure (0..1)")
     p.add_argument("--threshold", default="auto",
                    help="how far (8-bit) a light must stand above the sky to be followed: auto (default: 8 "
-                        "noise spreads of the sky, within 20..50) or a fixed 1..254")
+                        "noise spreads of the sky, within 12..50) or a fixed 1..254")
     p.add_argument("--reconnect-s", type=float, default=300.0,
                    help="a camera or URL that drops is reopened with backoff (0.5 s doubling to 8 s) for up to "
                         "this many seconds, then the station gives up and exits 1 (default 300; 0: never)")
