@@ -222,9 +222,9 @@ class Track:
 
     def heading(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Where it would be at `t` and its velocity (half-resolution px/s), fitted by least squares to its
-        positions over its last second (its last three if that second holds under 0.3 s of them), the lights
-        it carries on from included: a flickering glow's pieces may be two frames long, and the velocity
-        between two jittering points swings by tens of degrees."""
+        positions over its last second (over its last three seconds if that one holds under 0.3 s of them),
+        the lights it carries on from included: a flickering glow's pieces may be two frames long, and the
+        velocity between two jittering points swings by tens of degrees."""
         line = self.lineage()
         ts = np.concatenate([tr.ts for tr in line])
         p = np.concatenate([np.asarray(tr.xy, float) for tr in line])
