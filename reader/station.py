@@ -209,6 +209,11 @@ class Track:
             tr = tr.prev
         return out[::-1]
 
+    def lineage_path(self, line: list["Track"] | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """The times and positions of its lineage (`line`, default `lineage()`), oldest first."""
+        line = self.lineage() if line is None else line
+        return np.concatenate([tr.ts for tr in line]), np.concatenate([np.asarray(tr.xy, float) for tr in line])
+
     @property
     def span_s(self) -> float:
         """Seconds since its lineage first lit."""
@@ -225,9 +230,7 @@ class Track:
         positions over its last second (over its last three seconds if that one holds under 0.3 s of them),
         the lights it carries on from included: a flickering glow's pieces may be two frames long, and the
         velocity between two jittering points swings by tens of degrees."""
-        line = self.lineage()
-        ts = np.concatenate([tr.ts for tr in line])
-        p = np.concatenate([np.asarray(tr.xy, float) for tr in line])
+        ts, p = self.lineage_path()
         for last_s in (1.0, 3.0):
             sel = ts >= ts[-1] - last_s
             if ts[sel][-1] - ts[sel][0] >= 0.3:
@@ -265,7 +268,7 @@ class Track:
         and a letter's stroke bends somewhere: the middle of an S is straight for seconds); headlights and
         aircraft come into view at speed and keep their line. Judged on the mean position per BIN_S."""
         line = self.lineage()
-        ts, p = np.concatenate([tr.ts for tr in line]), np.concatenate([np.asarray(tr.xy, float) for tr in line])
+        ts, p = self.lineage_path(line)
         sel = ts >= ts[-1] - history_s
         tb, p = _binned(ts[sel], p[sel], BIN_S)
         recent = tb >= tb[-1] - window_s
@@ -445,9 +448,11 @@ class Station:
                 # ... and so is a light that lights beside one passing by from the edge (a car's other lamp),
                 # until it shows it does not move with it
                 if not best.from_edge:
-                    best.companion = min((o for o in self._live(t) if o.from_edge and o.moving() and np.hypot(
-                        o.xy[-1][0] - cx, o.xy[-1][1] - cy) < gate), default=None,
-                        key=lambda o: np.hypot(o.xy[-1][0] - cx, o.xy[-1][1] - cy))
+                    def away(o):
+                        return float(np.hypot(o.xy[-1][0] - cx, o.xy[-1][1] - cy))
+
+                    passing = [o for o in self._live(t) if o.from_edge and o.moving() and away(o) < gate]
+                    best.companion = min(passing, key=away, default=None)
                     best.from_edge = best.companion is not None
                 self.tracks.append(best)
             else:
