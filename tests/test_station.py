@@ -467,8 +467,8 @@ def test_a_stroke_lit_beside_a_car_passing_in_from_the_edge_is_painting():
 def test_a_light_lit_off_a_flickering_passer_by_s_line_does_not_carry_on_from_it():
     """A dim passer-by flickers about the threshold along its line (pieces of 0.4 s, 0.3 s apart, each
     carrying on from the one before); its last piece is two frames long and the second is a pixel lower.
-    The velocity between those two points heads down at 45 deg. 0.9 s later the LED lights at rest where that
-    heading would have taken the glow, 55 px below its line (the bench's far-11m video lost H's first stroke
+    The velocity between those two points heads down at 45 deg. 0.87 s later the LED lights at rest where that
+    heading would have taken the glow, 54 px below its line (the bench's far-11m video lost H's first stroke
     so). It carries on from nothing: a passer-by's glow is looked for along the line of its last second."""
     def lights(t):
         out = []
