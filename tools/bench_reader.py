@@ -194,7 +194,9 @@ def main(argv=None) -> int:
         path = (args.model or Path(ROOT / "models" / "reader.safetensors")).with_suffix(".json")
         card = json.loads(path.read_text())
         sc = card.setdefault("scores", {})
+        before = sc.get("bench")
         sc["bench"] = {"command": "tools/bench_reader.py" + (" --quick" if args.quick else ""),
+                       "date": time.strftime("%Y-%m-%d"),
                        "held_out_render_accuracy": round(res["held_out_render"]["accuracy"], 4),
                        "held_out_render_n": res["held_out_render"]["n"],
                        "held_out_render_worst": res["held_out_render"]["worst"],
@@ -208,6 +210,11 @@ def main(argv=None) -> int:
                                                    "errors": v["errors"]} for k, v in res["video"]["cameras"].items()}
             sc["bench"]["station_x_real_time_1280x720"] = round(res["station"]["x_real_time"], 2)
             sc["bench"]["last_stroke_to_alarm_s"] = res["station"]["last_stroke_to_alarm_s"]
+        if before:  # the figures before stay in the card, newest first, with whatever notes they carried
+            older = before.pop("history", [])
+            if "previous" in before:
+                older.insert(0, before.pop("previous"))
+            sc["bench"]["history"] = [before] + older
         atomic_write_text(path, json.dumps(card, indent=1) + "\n")
         print(f"scores written to {path}")
     return 0
