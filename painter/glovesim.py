@@ -34,6 +34,17 @@ FINE_HZ = 250.0
 #: Lower-case forms never used: they are another symbol's form (l = I = 1, i = I with a dot).
 _NO_LOWER = {"L", "I"}
 NON_GESTURES = ("shake", "random", "half", "still")
+#: The share of people who draw at an uneven pace. For them the speed drifts over a letter by up to
+#: +-PACE_DRIFT in log speed from the middle to either end. The drift is a habit per symbol: one starts an S
+#: slowly and finishes it fast, another opens an L fast. Their speed also wanders within one gesture, with
+#: an sd of PACE_WANDER in log speed over about a sixth of the letter. The others keep an even pace.
+UNEVEN_PACE_P = 0.3
+PACE_DRIFT = 0.7
+PACE_WANDER = 0.3
+#: When the flex sensor starts and stops the recording, seconds before the motion starts / after it ends
+#: (negative: the motion is cut).
+CLASP_LEAD_S = (-0.05, 0.1)
+CLASP_TAIL_S = (-0.05, 0.1)
 #: How the DroneLight glove's board sits on the back of the hand: x to the wrist, y to the right, z up.
 BOARD_YAW_DEG = 180.0
 
@@ -228,12 +239,38 @@ def _superpose(moves, blend: float, rate: float) -> np.ndarray:
     return xyz
 
 
+def _change_pace(xyz: np.ndarray, pace: float, rng: np.random.Generator, rate: float,
+                 max_accel: float = np.inf) -> np.ndarray:
+    """The same path at another pace: the hand's speed drifts by exp(2 * pace) from the start of the letter to
+    its end (pace > 0: a slow, careful start and a fast finish), plus a slow random wander of the speed (sd
+    PACE_WANDER in log speed), the duration unchanged. The path is retimed before it is differentiated, so a
+    quickened part brings the larger accelerations it needs (~ speed^2); if that is more than `max_accel`
+    (m/s^2), the whole letter is drawn more slowly, as `_move` slows a single movement."""
+    n = len(xyz)
+    if n < 8:
+        return xyz
+    wander = gaussian_filter1d(rng.normal(0, 1, n), 0.15 * n, mode="nearest")
+    log_speed = pace * np.linspace(-1, 1, n) + PACE_WANDER * wander / (wander.std() + 1e-12)
+    dt = np.exp(-log_speed)
+    dt /= dt.mean()
+    t = np.concatenate([[0], np.cumsum(0.5 * (dt[1:] + dt[:-1]))])
+
+    def retimed(stretch: float) -> np.ndarray:
+        grid = np.arange(0, t[-1] * stretch, 1.0) / stretch
+        return np.column_stack([np.interp(grid, t, xyz[:, k]) for k in range(xyz.shape[1])])
+
+    out = retimed(1.0)
+    peak = _peak_accel(out, rate)
+    return retimed(np.sqrt(peak / max_accel)) if peak > max_accel else out
+
+
 def hand_trajectory(strokes: list[np.ndarray], user: GloveUser, rng: np.random.Generator,
-                    rate: float = FINE_HZ) -> np.ndarray:
+                    rate: float = FINE_HZ, pace: float | None = None) -> np.ndarray:
     """The hand's path (N,3) in metres, world frame x right, y forward, z up, sampled at `rate`.
 
     Timing follows quasi-isochrony: a movement of length L lasts tempo * sqrt(L / letter height), so a
-    letter takes about a second or two whatever its size (bigger letters are drawn faster)."""
+    letter takes about a second or two whatever its size (bigger letters are drawn faster). With `pace`
+    (`_pace_habit`), the speed drifts over the letter and wanders (`_change_pace`)."""
     size = user.size_m * rng.uniform(0.9, 1.1)
     tempo = user.tempo_s * rng.uniform(0.85, 1.15)
     a_max = user.effort_g * GRAVITY * rng.uniform(0.85, 1.15)
@@ -259,6 +296,8 @@ def hand_trajectory(strokes: list[np.ndarray], user: GloveUser, rng: np.random.G
             moves.append((_move(piece, duration(length), rate, a_max), rng.uniform(0.0, 0.03)))
         prev = p3[-1]
     xyz = _superpose(moves, user.blend * rng.uniform(0.7, 1.3), rate)
+    if pace is not None:
+        xyz = _change_pace(xyz, pace, rng, rate, max(_peak_accel(xyz, rate), 1.3 * a_max))
     wob = gaussian_filter1d(rng.normal(0, 1, xyz.shape), 0.12 * rate, axis=0, mode="nearest")
     xyz = xyz + wob * [1, 0.5, 1] * (user.path_wobble * size / (wob.std(axis=0) + 1e-12))  # hand-drawn imprecision
     xyz = gaussian_filter1d(xyz, 0.02 * rate, axis=0, mode="nearest")  # the arm is a low-pass
@@ -299,7 +338,7 @@ def _record(xyz: np.ndarray, attitude: Rotation, user: GloveUser, rng: np.random
     omega = (attitude[:-1].inv() * attitude[1:]).as_rotvec() * rate  # body rates, rad/s
     omega = np.degrees(np.vstack([omega, omega[-1:]]))
     # the clasp: recording starts/stops a little before or after the motion (negative = motion cut)
-    lead, tail = rng.uniform(-0.05, 0.1), rng.uniform(-0.05, 0.1)
+    lead, tail = rng.uniform(*CLASP_LEAD_S), rng.uniform(*CLASP_TAIL_S)
     pad = lambda a, k: np.vstack([np.repeat(a[:1], max(k, 0), 0), a[max(-k, 0):]])  # noqa: E731
     i0, i1 = int(lead * rate), int(tail * rate)
     # the glove's board rattles on the fabric while the hand moves: vibration grows with the hand's acceleration
@@ -322,10 +361,22 @@ def _record(xyz: np.ndarray, attitude: Rotation, user: GloveUser, rng: np.random
                         label=label, source=source)
 
 
+def _pace_habit(user: GloveUser, name: str) -> float | None:
+    """How this person's speed drifts over `name` (log speed, see `_change_pace`); None for the people who
+    draw at an even pace (`UNEVEN_PACE_P`). Drawn from the user's style seed: a person keeps the habit at
+    every recording of a symbol."""
+    if np.random.default_rng([user.style_seed, 2]).random() >= UNEVEN_PACE_P:
+        return None
+    return PACE_DRIFT * float(np.random.default_rng([user.style_seed, zlib.crc32(name.encode()), 1]).uniform(-1, 1))
+
+
 def simulate_gesture(symbol: str, user: GloveUser, rng: np.random.Generator) -> ImuRecording:
     """One recording of `user` drawing `symbol`, as the glove's accelerometer reports it (g)."""
-    xyz = hand_trajectory(letterform(symbol, user, rng), user, rng)
     name = G.glyph(symbol).name
+    pace = _pace_habit(user, name)
+    if pace is not None:
+        pace += rng.normal(0, 0.15)  # and never quite the same twice
+    xyz = hand_trajectory(letterform(symbol, user, rng), user, rng, pace=pace)
     return _record(xyz, hand_attitude(xyz, user, rng), user, rng, name, f"synthetic:{name}")
 
 
@@ -341,9 +392,11 @@ def simulate_non_gesture(kind: str, user: GloveUser, rng: np.random.Generator, s
     elif kind == "random":
         k = int(rng.integers(2, 7))
         pts = rng.uniform(-0.5, 0.5, (k, 2)) * user.size_m * rng.uniform(0.5, 1.5)
-        xyz = hand_trajectory([np.vstack([[0, 0], pts]) if rng.random() < 0.5 else pts], user, rng)
+        xyz = hand_trajectory([np.vstack([[0, 0], pts]) if rng.random() < 0.5 else pts], user, rng,
+                              pace=_pace_habit(user, "random"))
     elif kind == "half":
-        full = hand_trajectory(letterform(str(rng.choice(list(symbols))), user, rng), user, rng)
+        symbol = str(rng.choice(list(symbols)))
+        full = hand_trajectory(letterform(symbol, user, rng), user, rng, pace=_pace_habit(user, G.glyph(symbol).name))
         keep = rng.uniform(0.3, 0.6)
         xyz = full[: max(int(keep * len(full)), 20)] if rng.random() < 0.7 else full[-max(int(keep * len(full)), 20):]
     elif kind == "still":

@@ -158,8 +158,10 @@ def test_segmenter_cuts_by_flex_and_by_motion_energy():
         assert len(out) == 2
         if flex:
             assert all(len(r) == len(rec) for r in out)
-        else:  # motion energy finds the gesture within a few samples of the clasp
-            assert all(abs(len(r) - len(rec)) < 0.5 * len(rec) for r in out)
+        else:  # motion energy finds the gesture: most of it, plus at most the segmenter's margins before and
+            # after it (pre_s, quiet_s) and 0.3 s of the hand settling into the rest pose of the lines around it
+            margin = seg.pre_n + seg.quiet_n + int(0.3 * rec.rate_hz)
+            assert all(0.5 * len(rec) < len(r) <= len(rec) + margin for r in out), ([len(r) for r in out], len(rec))
 
 
 def test_serial_source_through_a_pseudo_terminal():
@@ -255,3 +257,50 @@ def test_record_a_users_gestures_from_a_udp_glove_without_overwriting(tmp_path, 
         assert back.label == rec.label and len(back) == len(rec)
         np.testing.assert_allclose(back.accel, rec.accel, atol=1 / 16384)
     assert "draw S (3 of 3)" in stderr and stderr.strip().splitlines()[-1].endswith("1 of 3 not recorded (S)")
+
+
+
+def test_an_uneven_pace_retimes_the_same_path_a_slow_start_leaving_more_of_the_way_for_later():
+    """`_change_pace` keeps the path and its duration and moves the speed: with a positive drift the first
+    half of the time covers well under half of the way (a careful start, a fast finish), with a negative one
+    well over half; a retimed letter that would need more than the effort limit is drawn more slowly."""
+    from painter.glovesim import _change_pace, _peak_accel, _power_law
+
+    th = np.linspace(0, 2 * np.pi, 200)  # a circle of 20 cm drawn from rest to rest in 2 s, at 250 Hz
+    circle = _power_law(np.column_stack([0.1 * np.cos(th), np.zeros_like(th), 0.1 * np.sin(th)]), 2.0, 250.0)
+
+    def way_by_half_time(xyz):
+        way = np.concatenate([[0], np.cumsum(np.linalg.norm(np.diff(xyz, axis=0), axis=1))])
+        return way[len(way) // 2] / way[-1]
+
+    assert abs(way_by_half_time(circle) - 0.5) < 0.02
+    for drift, lo, hi in ((0.7, 0.15, 0.4), (-0.7, 0.6, 0.85)):
+        out = _change_pace(circle, drift, np.random.default_rng(0), 250.0)
+        assert abs(len(out) - len(circle)) <= 2
+        # the same path: every retimed point lies on the (slightly rounded) circle
+        np.testing.assert_allclose(np.linalg.norm(out[:, [0, 2]], axis=1), 0.1, atol=3e-3)
+        assert lo < way_by_half_time(out) < hi, (drift, way_by_half_time(out))
+    fast = _change_pace(circle, 0.7, np.random.default_rng(0), 250.0)
+    limit = 0.5 * _peak_accel(fast, 250.0)
+    slowed = _change_pace(circle, 0.7, np.random.default_rng(0), 250.0, max_accel=limit)
+    # within 20 %: the retimed path is interpolated linearly between its 250 Hz samples, and the kinks that
+    # leaves add a little acceleration (the arm's low-pass after it smooths them: under 3 mg in a recording)
+    assert _peak_accel(slowed, 250.0) <= 1.2 * limit and len(slowed) > 1.3 * len(fast)
+
+
+def test_a_share_of_users_draw_at_an_uneven_pace_each_with_a_habit_per_symbol(monkeypatch):
+    """About UNEVEN_PACE_P of simulated people have a pace habit; a person's habit for a symbol is the same
+    at every recording and differs between symbols; with the share set to 0 nobody has one."""
+    from painter import glovesim as GS
+
+    rng = np.random.default_rng(11)
+    users = [GS.random_user(rng) for _ in range(400)]
+    habits = [GS._pace_habit(u, "S") for u in users]
+    share = np.mean([h is not None for h in habits])
+    assert abs(share - GS.UNEVEN_PACE_P) < 0.07, share
+    for u, h in zip(users, habits):
+        if h is not None:
+            assert GS._pace_habit(u, "S") == h and abs(h) <= GS.PACE_DRIFT
+            assert GS._pace_habit(u, "L") is not None and GS._pace_habit(u, "L") != h
+    monkeypatch.setattr(GS, "UNEVEN_PACE_P", 0.0)
+    assert all(GS._pace_habit(u, "S") is None for u in users)
