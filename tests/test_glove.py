@@ -259,7 +259,6 @@ def test_record_a_users_gestures_from_a_udp_glove_without_overwriting(tmp_path, 
     assert "draw S (3 of 3)" in stderr and stderr.strip().splitlines()[-1].endswith("1 of 3 not recorded (S)")
 
 
-
 def test_an_uneven_pace_retimes_the_same_path_a_slow_start_leaving_more_of_the_way_for_later():
     """`_change_pace` keeps the path and its duration and moves the speed: with a positive drift the first
     half of the time covers well under half of the way (a careful start, a fast finish), with a negative one

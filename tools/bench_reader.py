@@ -212,8 +212,6 @@ def main(argv=None) -> int:
             sc["bench"]["last_stroke_to_alarm_s"] = res["station"]["last_stroke_to_alarm_s"]
         if before:  # the figures before stay in the card, newest first, with whatever notes they carried
             older = before.pop("history", [])
-            if "previous" in before:
-                older.insert(0, before.pop("previous"))
             sc["bench"]["history"] = [before] + older
         atomic_write_text(path, json.dumps(card, indent=1) + "\n")
         print(f"scores written to {path}")
