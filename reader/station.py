@@ -512,8 +512,7 @@ class Station:
         for tr in self.tracks:
             if t - tr.t1 >= LIVE_S and not tr.mover and tr.fixed(FIXED_PX_LONG):
                 self._went_out_still(tr)
-        gone = [tr for tr in self.tracks if t - tr.t1 >= LIVE_S]
-        self.ended = [tr for tr in self.ended if t - tr.t1 <= LINK_GAP_S] + [tr for tr in gone if tr.moving()]
+        self.ended = [tr for tr in self.ended if t - tr.t1 <= LINK_GAP_S] + self._went_out_moving(t)
         self.tracks = [tr for tr in self._live(t) if len(tr.ts) < 100_000]
         self.still_spots = [sp for sp in self.still_spots if t - sp[3] < STILL_SPOT_GAP_S]
         if self.char_tracks:
@@ -529,6 +528,10 @@ class Station:
     def _live(self, t: float) -> list[Track]:
         """The tracks seen within the last LIVE_S."""
         return [tr for tr in self.tracks if t - tr.t1 < LIVE_S]
+
+    def _went_out_moving(self, t: float) -> list[Track]:
+        """The tracks not seen for LIVE_S that were moving when they went out (others may carry on from them)."""
+        return [tr for tr in self.tracks if t - tr.t1 >= LIVE_S and tr.moving()]
 
     def _match(self, t: float, blobs: list, gate: float) -> list:
         """For each blob ((x, y), box), the live track it continues, or None: the closest pairs first (a new
@@ -561,8 +564,7 @@ class Station:
         speed and heading (a dim light flickering about the threshold: an aircraft's glow between flashes),
         or None. A painted stroke ends at rest, so the next stroke never carries on from it."""
         best, bd = None, gate / 2
-        gone = [tr for tr in self.tracks if t - tr.t1 >= LIVE_S and tr.moving()]
-        for tr in self.ended + gone:  # (the tracks that went out this frame join `ended` after it)
+        for tr in self.ended + self._went_out_moving(t):  # (those that went out this frame join `ended` after it)
             at, v = tr.heading(t)
             d = float(np.hypot(*(at - (x, y))))
             if d < bd and _off_line((x, y), at, v) < MOVER_GATE_PX:
