@@ -2,7 +2,7 @@
 
 A camera is a small JSON file:
 {"width": 1280, "height": 720, "hfov_deg": 60, "distortion": [k1, k2, p1, p2],
- "position": [x, y, z], "look_at": [x, y, z], "fps": 30, "shutter_s": 0.033}
+ "position": [x, y, z], "look_at": [x, y, z], "roll_deg": 0, "fps": 30, "shutter_s": 0.033}
 """
 from __future__ import annotations
 
@@ -20,7 +20,9 @@ from painter.fileio import atomic_write_text, read_json
 @dataclass(frozen=True)
 class Camera:
     """A night camera: resolution, horizontal field of view, OpenCV distortion (k1, k2, p1, p2), a pose
-    from `position` and `look_at` (world z up), frame rate and shutter (exposure) time in seconds."""
+    from `position` and `look_at` (world z up) and `roll_deg` (the camera turned about its optical axis,
+    clockwise as its operator sees it from behind: a camera not set level), frame rate and shutter
+    (exposure) time in seconds."""
 
     width: int = 1280
     height: int = 720
@@ -30,6 +32,7 @@ class Camera:
     look_at: tuple = (0.0, 0.0, 1.5)
     fps: float = 30.0
     shutter_s: float = 1 / 30
+    roll_deg: float = 0.0
 
     @property
     def K(self) -> np.ndarray:
@@ -48,6 +51,9 @@ class Camera:
             right = np.array([1.0, 0, 0])
         right /= np.linalg.norm(right)
         down = np.cross(fwd, right)
+        if self.roll_deg:
+            c, s = np.cos(np.radians(self.roll_deg)), np.sin(np.radians(self.roll_deg))
+            right, down = c * right + s * down, c * down - s * right
         return np.vstack([right, down, fwd])
 
     def to_camera(self, pts: np.ndarray) -> np.ndarray:
@@ -109,6 +115,10 @@ class Camera:
                 elif k in ("hfov_deg", "fps", "shutter_s"):
                     kw[k] = float(v)
                     if not (np.isfinite(kw[k]) and kw[k] > 0):
+                        raise ValueError
+                elif k == "roll_deg":
+                    kw[k] = float(v)
+                    if not -180 <= kw[k] <= 180:
                         raise ValueError
                 else:
                     want = 4 if k == "distortion" else 3

@@ -15,8 +15,8 @@ from painter.fileio import read_json
 from .camera import Camera
 from .render import SCENES
 
-_RANGES = ("distance_m", "yaw_deg", "pitch_deg", "hfov_deg", "fps", "noise", "wind_mps", "distractors",
-           "letter_height_m")
+_RANGES = ("distance_m", "yaw_deg", "pitch_deg", "roll_deg", "hfov_deg", "fps", "noise", "wind_mps",
+           "distractors", "letter_height_m")
 
 
 @dataclass(frozen=True)
@@ -24,6 +24,7 @@ class Conditions:
     distance_m: tuple = (5.0, 8.0)      # camera to the painting plane
     yaw_deg: tuple = (-20.0, 20.0)      # camera off the plane's normal, sideways
     pitch_deg: tuple = (-5.0, 15.0)     # camera below (positive: looking up) the letter's centre
+    roll_deg: tuple = (0.0, 0.0)        # camera not set level: turned about its optical axis, clockwise
     hfov_deg: tuple = (50.0, 70.0)
     fps: tuple = (25.0, 30.0)
     noise: tuple = (2.0, 4.0)           # read-noise standard deviation, in 8-bit levels
@@ -57,6 +58,8 @@ class Conditions:
                     raise InputError(f"{source}: {k} must be positive")
                 if k in ("noise", "wind_mps", "distractors") and lo < 0:
                     raise InputError(f"{source}: {k} must be >= 0")
+                if k == "roll_deg" and not -180 <= lo <= hi <= 180:
+                    raise InputError(f"{source}: roll_deg must be within -180..180")
                 kw[k] = (lo, hi)
             elif k == "scene":
                 scenes = [v] if isinstance(v, str) else v
@@ -93,8 +96,11 @@ class Conditions:
         pos = target + d * np.array([np.sin(yaw) * np.cos(pitch), -np.cos(yaw) * np.cos(pitch), -np.sin(pitch)])
         pos[2] = max(pos[2], 0.3)
         fps = u("fps")
-        cam = Camera(width=self.width, height=self.height, hfov_deg=u("hfov_deg"), position=tuple(pos),
-                     look_at=tuple(target), fps=fps, shutter_s=1 / fps)
+        hfov = u("hfov_deg")
+        # (drawn only when asked for: the trials of a seed stay those of conditions without it)
+        roll = u("roll_deg") if self.roll_deg != (0.0, 0.0) else 0.0
+        cam = Camera(width=self.width, height=self.height, hfov_deg=hfov, position=tuple(pos),
+                     look_at=tuple(target), fps=fps, shutter_s=1 / fps, roll_deg=roll)
         lo, hi = self.distractors
         return {"camera": cam, "noise": u("noise"), "wind_mps": u("wind_mps"),
                 "distractors": int(rng.integers(int(lo), int(hi) + 1)),

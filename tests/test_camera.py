@@ -58,9 +58,26 @@ def test_pose_rotation_is_orthonormal_and_looks_along_the_view_direction():
     assert cam.to_camera([cam.look_at])[0, :2] == pytest.approx([0, 0], abs=1e-12)
 
 
+def test_a_camera_turned_clockwise_sees_a_vertical_line_lean_the_other_way():
+    line = [[0.0, 0.0, 1.0], [0.0, 0.0, 2.0]]  # a vertical metre at the look-at point
+    level = Camera(width=640, height=480)
+    uv0, _ = level.project(line)
+    assert abs(uv0[0, 0] - uv0[1, 0]) < 1e-6  # upright in a level camera
+    for roll in (10.0, -25.0):
+        cam = Camera(width=640, height=480, roll_deg=roll)
+        uv, ok = cam.project(line)
+        assert ok.all()
+        d = uv[1] - uv[0]  # bottom to top, in pixels (y down)
+        # the camera's top turned right by `roll`: the world's up turns left (counter-clockwise) by it
+        assert np.degrees(np.arctan2(-d[0], -d[1])) == pytest.approx(roll, abs=1e-6)
+        assert np.linalg.norm(d) == pytest.approx(np.linalg.norm(uv0[1] - uv0[0]), rel=1e-9)
+        R = cam.rotation()
+        assert np.allclose(R @ R.T, np.eye(3), atol=1e-12) and np.allclose(R[2], level.rotation()[2])
+
+
 def test_camera_json_round_trip(tmp_path):
     cam = Camera(width=1920, height=1080, hfov_deg=45, distortion=(-0.1, 0.01, 0, 0), position=(0.5, -8, 1.2),
-                 look_at=(0, 0, 1.6), fps=60, shutter_s=0.01)
+                 look_at=(0, 0, 1.6), fps=60, shutter_s=0.01, roll_deg=-7.5)
     path = cam.save(tmp_path / "cam.json")
     assert Camera.load(path) == cam
     assert Camera.from_json({}) == Camera()  # every key is optional
@@ -75,6 +92,8 @@ def test_camera_json_round_trip(tmp_path):
     ({"position": [0, 0, "x"]}, "position"),
     ({"hfov_deg": 179}, "hfov_deg"),
     ({"fps": -1}, "fps"),
+    ({"roll_deg": 270}, "roll_deg"),
+    ({"roll_deg": "level"}, "roll_deg"),
     ({"position": [0, 0, 1], "look_at": [0, 0, 1]}, "differ"),
     ({"fps": 60, "shutter_s": 0.05}, "shutter_s"),
     ([1, 2], "object"),

@@ -48,8 +48,21 @@ def test_conditions_draw_cameras_within_their_ranges():
         assert front[0] and np.allclose(uv[0], [cam.width / 2, cam.height / 2], atol=1)
 
 
+def test_a_roll_range_turns_the_cameras_and_conditions_without_one_draw_the_trials_as_before():
+    plain, level = Conditions(), Conditions.from_json({"roll_deg": [0, 0]})
+    tilted = Conditions.from_json({"roll_deg": [-20, 20]})
+    rolls = []
+    for i in range(10):
+        a, b, c = (cond.draw(np.random.default_rng(i)) for cond in (plain, level, tilted))
+        assert a["camera"] == b["camera"] and a["camera"].roll_deg == 0.0
+        assert c["camera"].position == a["camera"].position  # the same camera, turned
+        rolls.append(c["camera"].roll_deg)
+    assert all(-20 <= r <= 20 for r in rolls) and np.ptp(rolls) > 10
+
+
 @pytest.mark.parametrize("bad, message", [
     ({"distance_m": [8, 5]}, "low <= high"),
+    ({"roll_deg": [-200, 0]}, "roll_deg"),
     ({"distance_m": 5}, "range"),
     ({"scene": ["moon"]}, "scene"),
     ({"wind": [0, 1]}, "unknown"),
