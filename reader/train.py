@@ -19,7 +19,7 @@ POOL_BATCHES = 3  # the first epoch draws its batches from this many batches of 
 
 # per-sample augmentation of the crops: label-preserving affine jitter (what a different camera or hand
 # does to a drawn letter) and exposure gamma
-AUG = {"scale": 0.15, "rot_deg": 12.0, "shift": 0.075, "squash": (0.5, 1.15), "shear": 0.25, "keystone": 0.0, "gamma": 0.4}
+AUG = {"scale": 0.15, "rot_deg": 20.0, "shift": 0.075, "squash": (0.5, 1.15), "shear": 0.35, "keystone": 0.0, "gamma": 0.4}
 
 
 def _augment(xb: torch.Tensor, g: torch.Generator, aug: dict | None = None) -> torch.Tensor:
