@@ -107,8 +107,9 @@ def write_report(outdir, summary: dict, results: list[dict], command: str) -> Pa
             (out / name).write_bytes(r["images"][0])
             pic = f" ![]({name})"
         stage = "gesture" if r["gesture"] != r["symbol"] else "reader"
+        roll = f", camera rolled {r['roll_deg']} deg" if r.get("roll_deg") else ""
         fail_lines.append(f"| {r['index']} | {r['symbol']} | {r['gesture']} ({r['gesture_confidence']:.2f}) | "
-                          f"{r['read']} | {stage} | {r['scene']}, {r['distance_m']} m, wind {r['wind_mps']} |{pic} |")
+                          f"{r['read']} | {stage} | {r['scene']}, {r['distance_m']} m, wind {r['wind_mps']}{roll} |{pic} |")
     s = summary
     fmt = lambda v: "n/a" if v is None else (f"{v:.4f}" if isinstance(v, float) else str(v))  # noqa: E731
     per_symbol = " ".join(f"{k}: {v['roundtrip_accuracy']:.2f} ({v['n']})" for k, v in s["per_symbol"].items())

@@ -93,7 +93,8 @@ def run_trial(spec: dict) -> dict:
     label, conf = gesture_model.predict([rec])[0]
     out = {"index": index, "symbol": symbol, "gesture": label, "gesture_confidence": round(conf, 4),
            "scene": cond["scene"], "distance_m": round(float(cond["camera"].distance_to(
-               np.array(cond["camera"].look_at))), 2), "wind_mps": round(cond["wind_mps"], 3),
+               np.array(cond["camera"].look_at))), 2), "roll_deg": round(cond["camera"].roll_deg, 1),
+           "wind_mps": round(cond["wind_mps"], 3),
            "read": None, "rms_error_m": None, "alarm_rule": None, "time_to_alarm_s": None, "images": []}
     if label == REJECT:
         return out

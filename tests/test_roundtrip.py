@@ -98,9 +98,13 @@ def test_report_names_the_command_and_shows_every_stage(tmp_path):
 
     from reader.report import write_report
 
-    res = evaluate(trials=2, letters="VL", conditions=SMALL, negatives=1, workers=1, seed=4, keep_images=True)
+    res = evaluate(trials=2, letters="VL", conditions=dict(SMALL, roll_deg=[10, 20]), negatives=1, workers=1,
+                   seed=4, keep_images=True)
     s = res["summary"]
     md = write_report(tmp_path, s, res["results"], "dronelight evaluate --trials 2 --seed 4").read_text()
+    painted = [r for r in res["results"] if not r.get("negative")]
+    assert painted and all(10 <= r["roll_deg"] <= 20 for r in painted)  # each trial says how its camera stood
+    assert '"roll_deg": [10' in md  # and the report's conditions line names the range
     assert "dronelight evaluate --trials 2 --seed 4" in md and "(seed 4;" in md
     assert f"| {s['roundtrip_accuracy']:.4f} |" in md and f"{s['negative_trials']} / {s['false_alarms']}" in md
     pictures = ["confusion_gesture.png", "confusion_roundtrip.png", "examples.png"]
