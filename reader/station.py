@@ -78,6 +78,54 @@ def parse_threshold(value, source: str = "--threshold") -> int | None:
     return v
 
 
+EVIDENCE_TILE, EVIDENCE_GAP, EVIDENCE_CAPTION = 200, 8, 46  # px: a character's tile, the space between, its caption
+EVIDENCE_MIN_WIDTH = 640  # px: the whole view below the tiles is at least this wide
+
+
+def evidence_image(chars) -> np.ndarray:
+    """The picture a rescue team checks an alarm by (BGR).
+
+    Top row: every character read, cut out at its box and scaled to an `EVIDENCE_TILE` square, in the order
+    painted, left to right from `EVIDENCE_GAP`, with what was read and when under it: the drone paints a
+    message's characters in one place, so the whole view alone shows them on top of each other. Below: the
+    whole view, every character's composite at once (where in the sky). Characters read as nothing get no
+    tile; with none read, the image is the whole view alone."""
+    view = chars[0].image.copy()
+    for c in chars[1:]:
+        cv2.max(view, c.image, dst=view)
+    read = [c for c in chars if c.reading is not None and c.reading.symbol != NONE and c.reading.bbox is not None]
+    if not read:
+        return view
+    t, g = EVIDENCE_TILE, EVIDENCE_GAP
+    tiles = []
+    for c in read:
+        x, y, w, h = c.reading.bbox
+        side = int(max(w, h) * 1.3) + 2  # a margin of 15 % each side, square so the letter keeps its shape
+        cx, cy = x + w // 2, y + h // 2
+        x0, y0 = cx - side // 2, cy - side // 2
+        crop = np.zeros((side, side) + view.shape[2:], view.dtype)
+        sx0, sy0 = max(0, x0), max(0, y0)
+        sx1, sy1 = min(view.shape[1], x0 + side), min(view.shape[0], y0 + side)
+        if sx1 > sx0 and sy1 > sy0:
+            crop[sy0 - y0:sy1 - y0, sx0 - x0:sx1 - x0] = c.image[sy0:sy1, sx0:sx1]
+        tile = cv2.resize(crop, (t, t), interpolation=cv2.INTER_AREA if side > t else cv2.INTER_LINEAR)
+        tiles.append((tile, c))
+    width = max(EVIDENCE_MIN_WIDTH, g + len(tiles) * (t + g))
+    vh = int(round(view.shape[0] * width / view.shape[1]))
+    out = np.zeros((g + t + EVIDENCE_CAPTION + vh,) + (width,) + view.shape[2:], view.dtype)
+    white = (255,) * (view.shape[2] if view.ndim == 3 else 1)
+    for i, (tile, c) in enumerate(tiles):
+        x = g + i * (t + g)
+        out[g:g + t, x:x + t] = tile
+        cv2.rectangle(out, (x - 1, g - 1), (x + t, g + t), (90,) * len(white), 1)
+        cv2.putText(out, f"{c.reading.symbol}  {c.reading.confidence:.2f}", (x + 4, g + t + 20),
+                    cv2.FONT_HERSHEY_SIMPLEX, 0.6, white, 1, cv2.LINE_AA)
+        cv2.putText(out, f"{c.t0:.1f}-{c.t1:.1f} s", (x + 4, g + t + 40), cv2.FONT_HERSHEY_SIMPLEX, 0.5,
+                    white, 1, cv2.LINE_AA)
+    out[g + t + EVIDENCE_CAPTION:] = cv2.resize(view, (width, vh), interpolation=cv2.INTER_AREA)
+    return out
+
+
 @dataclass
 class Character:
     t0: float
@@ -758,10 +806,7 @@ class Station:
         evidence = None
         if self.evidence_dir is not None:
             try:
-                img = chars[0].image.copy()
-                for c in chars[1:]:
-                    cv2.max(img, c.image, dst=img)
-                ok, png = cv2.imencode(".png", img)
+                ok, png = cv2.imencode(".png", evidence_image(chars))
                 if not ok:
                     raise OSError("PNG encoding failed")
                 # written by Python with fsync (cv2.imwrite can report success on a full device)

@@ -13,7 +13,7 @@ import pytest
 
 from reader.alarms import read_alarms
 from reader.cnn import default_reader
-from reader.station import Station
+from reader.station import EVIDENCE_CAPTION, EVIDENCE_GAP, EVIDENCE_TILE, Station
 from station_support import MOSQUITTO, Broker, Subscriber, flight_video
 
 DRONELIGHT = [sys.executable, "-m", "reader.cli"]
@@ -51,6 +51,12 @@ def test_watch_raises_one_sos_alarm_that_reaches_a_subscriber(sos_video, tmp_pat
         assert 0 < a.time - last_stroke <= 1.0, "the alarm must come within 1 s of the last stroke"
         img = cv2.imread(a.evidence)
         assert img is not None and img.max() > 100  # the composite that was read
+        # each character cut out and side by side (the drone paints them all in one place), readable
+        t, g = EVIDENCE_TILE, EVIDENCE_GAP
+        reader = default_reader()
+        tiles = [img[g:g + t, g + i * (t + g):g + i * (t + g) + t] for i in range(3)]
+        assert [reader.read(tile).symbol for tile in tiles] == ["S", "O", "S"]
+        assert img[g + t + EVIDENCE_CAPTION:].max() > 100  # and below them the whole view
         assert a.evidence.startswith("/")  # absolute, so a desk elsewhere can find it
         got = sub.wait_for(1)
         assert [m["id"] for m in got] == [a.id] and got[0]["message"] == "SOS"
@@ -482,3 +488,34 @@ def test_a_light_lit_off_a_flickering_passer_by_s_line_does_not_carry_on_from_it
 
     spans, lines = _drawn_spans(lights)
     assert spans == [(3.7, 5.2)], lines
+
+
+def test_evidence_cuts_out_every_character_read_even_at_the_frame_edge_and_skips_nothing_read():
+    """Each character read gets its own tile, its letter in the middle even when its box touches the frame's
+    edge; a character read as nothing gets none; with nothing read the evidence is the whole view."""
+    import numpy as np
+
+    from reader.cnn import NONE, Reading
+    from reader.station import EVIDENCE_MIN_WIDTH, Character, evidence_image
+
+    def char(box, symbol, t0):
+        img = np.zeros((360, 640, 3), np.uint8)
+        x, y, w, h = box
+        img[y:y + h, x:x + w] = 255
+        return Character(t0, t0 + 4, img, Reading(symbol, 0.9, ((symbol, 0.9),), box))
+
+    corner, middle = char((0, 0, 50, 50), "S", 1.0), char((300, 150, 40, 60), NONE, 6.0)
+    far = char((560, 280, 80, 80), "O", 11.0)
+    out = evidence_image([corner, middle, far])
+    t, g = EVIDENCE_TILE, EVIDENCE_GAP
+    assert out.shape[1] == EVIDENCE_MIN_WIDTH and out.shape[0] == g + t + EVIDENCE_CAPTION + 360
+    for i in range(2):  # S, then O: the nothing between them has no tile
+        tile = out[g:g + t, g + i * (t + g):g + i * (t + g) + t, 0]
+        assert tile[t // 2, t // 2] == 255 and tile[4, 4] == 0 and tile[-4, -4] == 0  # centred, with a margin
+        lit = np.argwhere(tile > 128)
+        assert abs(lit.mean(0) - t / 2).max() < 3  # the square cut out whole, not shifted by the edge
+    assert out[g:g + t, g + 2 * (t + g):].max() == 0  # no third tile
+    view = out[g + t + EVIDENCE_CAPTION:]
+    assert view[:20, :20].min() == 255 and view[150:210, 300:340].min() == 255  # every character in the view
+    nothing = [char((10, 10, 30, 30), NONE, 1.0)]
+    assert np.array_equal(evidence_image(nothing), nothing[0].image)
