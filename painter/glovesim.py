@@ -370,14 +370,21 @@ def _pace_habit(user: GloveUser, name: str) -> float | None:
     return PACE_DRIFT * float(np.random.default_rng([user.style_seed, zlib.crc32(name.encode()), 1]).uniform(-1, 1))
 
 
-def simulate_gesture(symbol: str, user: GloveUser, rng: np.random.Generator) -> ImuRecording:
-    """One recording of `user` drawing `symbol`, as the glove's accelerometer reports it (g)."""
+def simulate_gesture(symbol: str, user: GloveUser, rng: np.random.Generator, keep_path: bool = False
+                     ) -> ImuRecording:
+    """One recording of `user` drawing `symbol`, as the glove's accelerometer reports it (g).
+
+    With `keep_path`, the hand's path (N,3, metres, x right, y forward, z up, at FINE_HZ) is kept in the
+    recording's `extra["hand_xyz"]`: what the person drew, for a report. The recording is the same either way."""
     name = G.glyph(symbol).name
     pace = _pace_habit(user, name)
     if pace is not None:
         pace += rng.normal(0, 0.15)  # and never quite the same twice
     xyz = hand_trajectory(letterform(symbol, user, rng), user, rng, pace=pace)
-    return _record(xyz, hand_attitude(xyz, user, rng), user, rng, name, f"synthetic:{name}")
+    rec = _record(xyz, hand_attitude(xyz, user, rng), user, rng, name, f"synthetic:{name}")
+    if keep_path:
+        rec.extra["hand_xyz"] = xyz
+    return rec
 
 
 def simulate_non_gesture(kind: str, user: GloveUser, rng: np.random.Generator, symbols=G.SYMBOLS) -> ImuRecording:

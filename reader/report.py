@@ -1,5 +1,5 @@
 """The evaluation report: a Markdown page with the figures, per-stage confusion matrices, example
-composites, the tracking-error distribution and the worst failures, naming the command that reproduces it."""
+composites, the tracking-error distribution and the worst failures (the gesture as drawn, the composite), naming the command that reproduces it."""
 from __future__ import annotations
 
 import json
@@ -55,6 +55,49 @@ def _errors_png(path: Path, rms) -> None:
     plt.close(fig)
 
 
+def gesture_png(rec, title: str, top) -> bytes:
+    """A picture of a gesture the gesture stage got wrong (PNG bytes): the hand's path as drawn, in the
+    drawing plane from its start (o) to its end (x), where the recording keeps it (simulated users); the
+    glove's accelerometer over time; and the model's three likeliest classes."""
+    import io
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    path = rec.extra.get("hand_xyz")
+    fig, axes = plt.subplots(1, 2 if path is not None else 1, figsize=(7.5 if path is not None else 4.5, 3),
+                             gridspec_kw={"width_ratios": [1, 1.6]} if path is not None else None, squeeze=False)
+    axes = axes[0]
+    if path is not None:
+        ax = axes[0]
+        x, z = (path[:, 0] - path[:, 0].mean()) * 100, (path[:, 2] - path[:, 2].mean()) * 100
+        ax.scatter(x, z, c=np.linspace(0, 1, len(x)), cmap="viridis", s=2)
+        ax.plot(x[0], z[0], "o", color="#2a2", ms=7, mfc="none")
+        ax.plot(x[-1], z[-1], "x", color="#d33", ms=7)
+        ax.set_aspect("equal", "datalim")
+        ax.set_xlabel("right (cm)", fontsize=8)
+        ax.set_ylabel("up (cm)", fontsize=8)
+        ax.set_title("hand path as drawn", fontsize=9)
+        ax.tick_params(labelsize=7)
+    ax = axes[-1]
+    t = np.arange(len(rec.accel)) / rec.rate_hz
+    for k, (name, colour) in enumerate(zip("xyz", ("#c33", "#3a3", "#36c"))):
+        ax.plot(t, rec.accel[:, k], color=colour, lw=1, label=f"a{name}")
+    ax.set_xlabel("s", fontsize=8)
+    ax.set_ylabel("g", fontsize=8)
+    ax.legend(fontsize=7, loc="upper right")
+    ax.tick_params(labelsize=7)
+    ax.set_title("glove accelerometer; model: " + ", ".join(f"{c} {p:.2f}" for c, p in top), fontsize=9)
+    fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=90)
+    plt.close(fig)
+    return buf.getvalue()
+
+
 def _grid(results, path: Path, n: int = 24) -> int:
     tiles = []
     for r in results:
@@ -102,10 +145,11 @@ def write_report(outdir, summary: dict, results: list[dict], command: str) -> Pa
     fail_lines = []
     for k, r in enumerate(failures[:12]):
         pic = ""
-        if r.get("images"):
-            name = f"failure_{k}.png"
-            (out / name).write_bytes(r["images"][0])
-            pic = f" ![]({name})"
+        for name, png in ((f"failure_{k}_gesture.png", r.get("gesture_image")),
+                          (f"failure_{k}.png", (r.get("images") or [None])[0])):
+            if png:  # what was drawn (a gesture the glove stage got wrong), and what the station saw
+                (out / name).write_bytes(png)
+                pic += f" ![]({name})"
         stage = "gesture" if r["gesture"] != r["symbol"] else "reader"
         roll = f", camera rolled {r['roll_deg']} deg" if r.get("roll_deg") else ""
         fail_lines.append(f"| {r['index']} | {r['symbol']} | {r['gesture']} ({r['gesture_confidence']:.2f}) | "
@@ -155,7 +199,7 @@ Tracking errors: {'![](tracking_errors.png)' if painted else 'n/a'}
 
 ## Worst failures
 
-| trial | gestured | recognised | read | failed stage | conditions | composite |
+| trial | gestured | recognised | read | failed stage | conditions | gesture as drawn, composite |
 |---|---|---|---|---|---|---|
 """ + "\n".join(fail_lines or ["| - | none | | | | | |"]) + "\n"
     return atomic_write_text(out / "report.md", md)

@@ -26,6 +26,7 @@ from painter.plan import plan_text
 from .alarms import match_rule
 from .conditions import Conditions
 from .render import render_frames
+from .report import gesture_png
 from .station import Station
 
 _CACHE: dict = {}
@@ -77,6 +78,9 @@ def _watch(log: FlightLog, cond: dict, seed: int, keep: bool) -> tuple[Station, 
     return station, thumbs
 
 
+PICTURES = ("images", "gesture_image")  # the keys of a trial's result that hold PNG bytes, not figures
+
+
 def run_trial(spec: dict) -> dict:
     """One positive trial: spec has index, seed, symbol or recording, conditions (JSON), keep_images."""
     seed, index = spec["seed"], spec["index"]
@@ -89,13 +93,18 @@ def run_trial(spec: dict) -> dict:
     else:
         symbol = spec["symbol"]
         user_rng = np.random.default_rng([seed, index, 2])  # a user never drawn for training (other seeds)
-        rec = simulate_gesture(symbol, random_user(user_rng), user_rng)
+        rec = simulate_gesture(symbol, random_user(user_rng), user_rng, keep_path=spec.get("keep_images", False))
     label, conf = gesture_model.predict([rec])[0]
     out = {"index": index, "symbol": symbol, "gesture": label, "gesture_confidence": round(conf, 4),
            "scene": cond["scene"], "distance_m": round(float(cond["camera"].distance_to(
                np.array(cond["camera"].look_at))), 2), "roll_deg": round(cond["camera"].roll_deg, 1),
            "wind_mps": round(cond["wind_mps"], 3),
            "read": None, "rms_error_m": None, "alarm_rule": None, "time_to_alarm_s": None, "images": []}
+    if label != symbol and spec.get("keep_images", False):  # the gesture stage failed: what was drawn
+        proba = gesture_model.predict_proba([rec])[0]
+        top = [(gesture_model.classes[j], float(proba[j])) for j in np.argsort(-proba)[:3]]
+        said = "rejected as not a gesture" if label == REJECT else f"recognised {label}"
+        out["gesture_image"] = gesture_png(rec, f"trial {index}: drew {symbol}, {said} ({conf:.2f})", top)
     if label == REJECT:
         return out
     plan = plan_text(_text_of(label), height=cond["letter_height_m"])

@@ -7,13 +7,13 @@ import pytest
 
 from painter.errors import InputError
 from reader.conditions import Conditions
-from reader.roundtrip import evaluate, plan_trials
+from reader.roundtrip import PICTURES, evaluate, plan_trials
 
 SMALL = {"width": 480, "height": 270, "distance_m": [5, 6], "letter_height_m": [0.8, 0.8]}
 
 
 def _strip(results):
-    return [{k: v for k, v in r.items() if k != "images"} for r in results]
+    return [{k: v for k, v in r.items() if k not in PICTURES} for r in results]
 
 
 @pytest.mark.slow
@@ -211,3 +211,45 @@ def test_evaluate_exits_1_when_every_task_failed(tmp_path, capsys):
     assert main(["evaluate", "--trials", "1", "--negatives", "0", "--workers", "1", "--letters", "L",
                  "--conditions", str(cond)]) == 1
     assert "every one of the 1 tasks failed" in capsys.readouterr().err
+
+
+def test_the_report_shows_what_was_drawn_for_a_gesture_the_glove_stage_got_wrong(tmp_path, capsys):
+    """A still hand filed as a K is rejected, so nothing is painted: its failure row shows the glove's
+    accelerometer and the model's likeliest classes, and results.json still holds every figure."""
+    import cv2
+
+    from reader.cli import main
+
+    folder = tmp_path / "gestures"
+    folder.mkdir()
+    rng = np.random.default_rng(0)
+    counts = np.round([0, 0, 16384] + rng.normal(0, 40, (80, 3))).astype(int)
+    (folder / "K_1.csv").write_text("\n".join(",".join(map(str, row)) for row in counts) + "\n")
+    report = tmp_path / "report"
+    assert main(["evaluate", "--trials", "1", "--negatives", "0", "--workers", "1", "--gestures", str(folder),
+                 "--report", str(report), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["gesture_accuracy"] == 0.0
+    results = json.loads((report / "results.json").read_text())["results"]
+    assert results[0]["gesture"] == "-" and not set(PICTURES) & set(results[0])
+    md = (report / "report.md").read_text()
+    assert "| 0 | K | - (" in md and "![](failure_0_gesture.png)" in md
+    img = cv2.imread(str(report / "failure_0_gesture.png"))
+    assert img is not None and img.shape[1] > 300 and img.std() > 5
+
+
+def test_a_simulated_gesture_keeps_the_path_drawn_on_request_and_is_the_same_recording():
+    from painter.glovesim import random_user, simulate_gesture
+    from reader.report import gesture_png
+
+    rec = simulate_gesture("F", random_user(np.random.default_rng(5)), np.random.default_rng(6))
+    kept = simulate_gesture("F", random_user(np.random.default_rng(5)), np.random.default_rng(6), keep_path=True)
+    np.testing.assert_array_equal(rec.accel, kept.accel)
+    path = kept.extra["hand_xyz"]
+    assert "hand_xyz" not in rec.extra and path.shape[1] == 3
+    assert 0.1 < np.ptp(path[:, 2]) < 1.0  # a letter's height, in metres, up the drawing plane
+    import cv2
+
+    top = [("F", 0.5), ("P", 0.3), ("E", 0.1)]
+    both = cv2.imdecode(np.frombuffer(gesture_png(kept, "F", top), np.uint8), cv2.IMREAD_COLOR)
+    trace = cv2.imdecode(np.frombuffer(gesture_png(rec, "F", top), np.uint8), cv2.IMREAD_COLOR)
+    assert both.shape[1] > 1.4 * trace.shape[1]  # the path drawn beside the accelerometer trace

@@ -30,7 +30,7 @@ def register(sub) -> None:
 def cmd_evaluate(args) -> int:
     from ..conditions import Conditions
     from ..report import write_report
-    from ..roundtrip import evaluate
+    from ..roundtrip import PICTURES, evaluate
 
     if args.workers < 1:
         raise InputError("--workers must be >= 1")
@@ -43,7 +43,7 @@ def cmd_evaluate(args) -> int:
         cmd = "dronelight " + shlex.join(sys.argv[1:])
         write_report(args.report, s, res["results"], cmd)
         (args.report / "results.json").write_text(json.dumps(
-            {"summary": s, "results": [{k: v for k, v in r.items() if k != "images"} for r in res["results"]]},
+            {"summary": s, "results": [{k: v for k, v in r.items() if k not in PICTURES} for r in res["results"]]},
             indent=1))
     if args.json:
         emit_json(s)
