@@ -9,7 +9,8 @@ tested on the shared real recordings (sim-to-real); one-shot and three-shot adap
 recordings; the user's recordings act as DTW exemplars) beside the 1-nearest-
 neighbour baseline on the 30 paper features; a letter recorded once among letters recorded eight times
 (S, K, O, L in turn: what the shipped model knows of J); accuracy on simulated users left out of training (SKOLJ, and
-all symbols with the shipped model); rejection of simulated non-gestures and false rejections of real
+all symbols with the shipped model, and for all symbols split by how fluently the user joins movements,
+160 other users); rejection of simulated non-gestures and false rejections of real
 letters; milliseconds per gesture. Timings on a shared machine are inflated.
 """
 import argparse
@@ -116,6 +117,9 @@ def _mean_rows(runs: list[dict]) -> dict:
     return out
 
 
+FLUENCY_USERS, FLUENT_BLEND = 160, 0.45
+
+
 def shipped_rows(shipped, real, seed: int) -> dict:
     """The shipped model (all symbols) on 40 simulated users left out of training (1520 gestures) and 400
     non-gestures, on the shared real recordings (which it was trained on), and its speed."""
@@ -126,6 +130,14 @@ def shipped_rows(shipped, real, seed: int) -> dict:
     rows["left-out sim users ALL, falsely rejected"] = {"value": res_all["rejected"] / res_all["n"], "n": len(held_all)}
     rows["shipped model on shared real"] = {"value": evaluate(shipped, real)["accuracy"], "n": len(real),
                                             "note": "trained on these recordings too"}
+    # by how fluently the user joins one movement to the next (`GloveUser.blend`, 0..0.6): the most fluent
+    # quarter overlaps movements so much that some letters lose their shape (a t's crossbar merges with its stem)
+    fluent, people, who = synthetic_dataset(G.SYMBOLS, FLUENCY_USERS, 1, seed=seed + 2002, return_users=True)
+    right = np.array([lab == r.label for (lab, _), r in zip(shipped.predict(fluent), fluent)])
+    high = np.array([people[i].blend >= FLUENT_BLEND for i in who])
+    for name, m in ((f"left-out sim users ALL, blend >= {FLUENT_BLEND}", high),
+                    (f"left-out sim users ALL, blend < {FLUENT_BLEND}", ~high)):
+        rows[name] = {"value": float(right[m].mean()), "n": int(m.sum()), "note": f"{FLUENCY_USERS} users"}
     held_all_neg = synthetic_non_gestures(400, seed=seed + 2001)
     rows["non-gestures rejected (shipped)"] = {
         "value": float(np.mean([lab == REJECT for lab, _ in shipped.predict(held_all_neg)])), "n": len(held_all_neg)}
