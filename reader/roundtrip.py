@@ -83,7 +83,7 @@ PICTURES = ("images", "gesture_image")  # the keys of a trial's result that hold
 
 def run_trial(spec: dict) -> dict:
     """One positive trial: spec has index, seed, symbol or recording, conditions (JSON), keep_images."""
-    seed, index = spec["seed"], spec["index"]
+    seed, index, keep = spec["seed"], spec["index"], spec.get("keep_images", False)
     rng = np.random.default_rng([seed, index, 1])
     cond = Conditions.from_json(spec["conditions"]).draw(rng)
     gesture_model, _ = _models()
@@ -93,14 +93,14 @@ def run_trial(spec: dict) -> dict:
     else:
         symbol = spec["symbol"]
         user_rng = np.random.default_rng([seed, index, 2])  # a user never drawn for training (other seeds)
-        rec = simulate_gesture(symbol, random_user(user_rng), user_rng, keep_path=spec.get("keep_images", False))
+        rec = simulate_gesture(symbol, random_user(user_rng), user_rng, keep_path=keep)
     label, conf = gesture_model.predict([rec])[0]
     out = {"index": index, "symbol": symbol, "gesture": label, "gesture_confidence": round(conf, 4),
            "scene": cond["scene"], "distance_m": round(float(cond["camera"].distance_to(
                np.array(cond["camera"].look_at))), 2), "roll_deg": round(cond["camera"].roll_deg, 1),
            "wind_mps": round(cond["wind_mps"], 3),
            "read": None, "rms_error_m": None, "alarm_rule": None, "time_to_alarm_s": None, "images": []}
-    if label != symbol and spec.get("keep_images", False):  # the gesture stage failed: what was drawn
+    if label != symbol and keep:  # the gesture stage failed: what was drawn
         proba = gesture_model.predict_proba([rec])[0]
         top = [(gesture_model.classes[j], float(proba[j])) for j in np.argsort(-proba)[:3]]
         said = "rejected as not a gesture" if label == REJECT else f"recognised {label}"
@@ -111,7 +111,7 @@ def run_trial(spec: dict) -> dict:
     log = SimDrone(wind_mps=cond["wind_mps"], seed=int(rng.integers(2**31))).fly(plan)
     m = flight_metrics(plan, log)
     out["rms_error_m"] = m["rms_error_m"]
-    station, thumbs = _watch(log, cond, int(rng.integers(2**31)), spec.get("keep_images", False))
+    station, thumbs = _watch(log, cond, int(rng.integers(2**31)), keep)
     symbols = [s for msg in station.messages for s in msg.symbols]
     out["read"] = symbols[0] if len(symbols) == 1 else ("".join(symbols) or "none")
     out["images"] = thumbs
