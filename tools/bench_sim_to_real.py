@@ -9,8 +9,9 @@ Each seed simulates 100 users x 2 recordings of SKOLJ (plus non-gestures and cal
 `strong` model on them alone (the recipe of `tools/bench_gesture.py`'s sim-to-real row, about 13 s a seed
 on one core) and reads the 49 shared real recordings; `--members 2` trains a pair on other simulated users
 each and averages them, as the shipped model does. One model's score on those 49 files moves by about 0.1
-from seed to seed, so a change must be measured over many seeds. With `--compare`, the same seeds are paired
-with an earlier run's `--json`, which halves the noise of the difference.
+from seed to seed, so a change must be measured over many seeds (20: a standard error of 0.02-0.03). With
+`--compare`, the same seeds are paired with an earlier run's `--json`; the paired difference's standard
+error was 0.014-0.046 on 20 seeds, against about 0.037 for two unpaired means.
 
 `--set` changes a constant of `painter.glovesim` for the run (e.g. `UNEVEN_PACE_P=0`, `CLASP_LEAD_S=-0.05:0.5`
 for a range), or of the network's training augmentation with an `aug.` prefix (`aug.rot=45`). The left-out
