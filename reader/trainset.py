@@ -27,7 +27,8 @@ GLOW_MAX_FRAC = 0.05  # glow sigma at most this fraction of the letter's pixel h
 FONTS = ("futural", "futural", "futuram", "rowmans", "rowmand", "timesr", "timesi")
 TRAIN = {"yaw_deg": (-50, 50), "pitch_deg": (-20, 35), "char_px": (36, 320), "hfov_deg": (35, 95),
          "k1": (-0.3, 0.15), "noise": (0.0, 0.06), "fonts": FONTS}
-# conditions for the benchmark: camera angles, sizes and noise outside the training ranges
+# conditions for the benchmark: camera angles, sizes, lens and noise outside the training ranges (its fonts are
+# two of the training fonts, the single-stroke ones a drone paints: letterforms are not held out)
 HELD_OUT = {"yaw_deg": (50, 60), "pitch_deg": (35, 42), "char_px": (320, 380), "hfov_deg": (95, 110),
             "k1": (-0.38, -0.3), "noise": (0.06, 0.08), "fonts": ("futural", "rowmans")}
 

@@ -2,8 +2,8 @@
 
     .venv/bin/python tools/bench_reader.py [--model models/reader.safetensors] [--quick] [--card]
 
-1. accuracy per symbol on held-out render conditions (camera angles, sizes, lens distortion, noise and
-   fonts never used in training; `reader.trainset.HELD_OUT`)                          target >= 0.995
+1. accuracy per symbol on held-out render conditions (camera angles, sizes, lens distortion and noise
+   beyond the training ranges; its two fonts are training fonts; `reader.trainset.HELD_OUT`)  target >= 0.995
    and, to see what each costs, one held-out axis at a time (and none: the training ranges)
 2. `none` false positives: clutter-only composites read as a symbol                   target <= 0.5 %
 3. milliseconds per crop (CNN, batch of 256, and single crops)                         target <= 2 ms
