@@ -11,7 +11,8 @@ neighbour baseline on the 30 paper features; a letter recorded once among letter
 (S, K, O, L in turn: what the shipped model knows of J); accuracy on simulated users left out of training (SKOLJ, and
 all symbols with the shipped model, and for all symbols split by how fluently the user joins movements,
 160 other users); rejection of simulated non-gestures and false rejections of real
-letters; milliseconds per gesture. Timings on a shared machine are inflated.
+letters; milliseconds per gesture. Timings on a shared machine are inflated. The sim-to-real row moves by
+about 0.1 from seed to seed; to tell whether a change helps it, use `tools/bench_sim_to_real.py` (20 seeds).
 """
 import argparse
 import json
