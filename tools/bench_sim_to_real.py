@@ -64,10 +64,10 @@ def one_seed(real, seed: int, users: int, epochs: int, members: int = 1) -> dict
                                                                                             symbols=LETTERS)
     models = []
     for k in range(members):  # as the shipped pair: each member on its own simulated users and seed
-        s = seed + MEMBER_SEED_STEP * k
-        sim = GS.synthetic_dataset(LETTERS, users, 2, seed=s + 1)
-        neg = GS.synthetic_non_gestures(len(sim) // 4, seed=s + 2, symbols=LETTERS)
-        models.append(train_strong(sim, negatives=neg, epochs=epochs, seed=s, calibration=calib))
+        member_seed = seed + MEMBER_SEED_STEP * k
+        sim = GS.synthetic_dataset(LETTERS, users, 2, seed=member_seed + 1)
+        neg = GS.synthetic_non_gestures(len(sim) // 4, seed=member_seed + 2, symbols=LETTERS)
+        models.append(train_strong(sim, negatives=neg, epochs=epochs, seed=member_seed, calibration=calib))
     model = models[0] if members == 1 else ensemble(models, calib)
     res = evaluate(model, real)
     threshold, model.threshold = model.threshold, 0.0
@@ -99,9 +99,15 @@ def main(argv=None) -> int:
     ap.add_argument("--json", type=Path, help="write every seed's scores and the summary here")
     ap.add_argument("--compare", type=Path, help="an earlier --json: the difference, seed by seed")
     args = ap.parse_args(argv)
-    for s in args.set:
-        apply_setting(s)
-    base = json.loads(args.compare.read_text()) if args.compare else None
+    for setting in args.set:
+        apply_setting(setting)
+    base = None
+    if args.compare:
+        try:
+            base = json.loads(args.compare.read_text())
+            prev = {int(r["seed"]): float(r["real"]) for r in base["runs"]}
+        except (OSError, ValueError, KeyError, TypeError) as e:
+            raise SystemExit(f"--compare {args.compare}: not a --json of this tool ({e.__class__.__name__})") from None
     import torch
 
     torch.set_num_threads(1)  # small models: one thread each, so two runs can go side by side
@@ -112,19 +118,19 @@ def main(argv=None) -> int:
         r = runs[-1]
         print(f"seed {seed}: real {r['real']:.3f} (no rejection {r['real_no_rejection']:.3f}) {r['per_class']}; "
               f"left-out simulated users {r['left_out_sim_users']:.3f}  [{time.time() - t0:.0f} s]", flush=True)
-    out = {"settings": args.set, "users": args.users, "epochs": args.epochs, "members": args.members, "summary": summary(runs), "runs": runs}
-    s = out["summary"]
-    se = f" +- {s['real_standard_error']:.3f}" if s["real_standard_error"] is not None else ""
-    print(f"sim-to-real SKOLJ over {s['seeds']} seeds: {s['real_mean']:.3f}{se} (standard error; target >= 0.90), "
-          f"no rejection {s['real_no_rejection_mean']:.3f}, per class {s['per_class_mean']}, "
-          f"left-out simulated users {s['left_out_sim_users_mean']:.3f}")
+    out = {"settings": args.set, "users": args.users, "epochs": args.epochs, "members": args.members,
+           "summary": summary(runs), "runs": runs}
+    sm = out["summary"]
+    se = f" +- {sm['real_standard_error']:.3f}" if sm["real_standard_error"] is not None else ""
+    print(f"sim-to-real SKOLJ over {sm['seeds']} seeds: {sm['real_mean']:.3f}{se} (standard error; target >= 0.90), "
+          f"no rejection {sm['real_no_rejection_mean']:.3f}, per class {sm['per_class_mean']}, "
+          f"left-out simulated users {sm['left_out_sim_users_mean']:.3f}")
     if base:
-        prev = {r["seed"]: r for r in base["runs"]}
-        d = np.array([r["real"] - prev[r["seed"]]["real"] for r in runs if r["seed"] in prev])
+        d = np.array([r["real"] - prev[r["seed"]] for r in runs if r["seed"] in prev])
         if len(d) > 1:
             out["paired_difference"] = {"n": len(d), "mean": float(d.mean()),
                                         "standard_error": float(d.std(ddof=1) / np.sqrt(len(d)))}
-            print(f"against {args.compare} ({base['settings'] or 'no settings'}), same seeds: "
+            print(f"against {args.compare} ({base.get('settings') or 'no settings'}), same seeds: "
                   f"{d.mean():+.3f} +- {d.std(ddof=1) / np.sqrt(len(d)):.3f}")
     if args.json:
         args.json.write_text(json.dumps(out, indent=1) + "\n")
