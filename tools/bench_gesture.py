@@ -48,18 +48,34 @@ def one_nn(train, test) -> float:
     return float(np.mean(knn.predict(feature_matrix(test)) == np.array([r.label for r in test])))
 
 
+def training_users(letters, users: int, seed: int) -> tuple[list, list]:
+    """The simulated training data of the sim-only recipe: `users` x 2 recordings of `letters`, and a quarter
+    as many non-gestures (`tools/bench_sim_to_real.py` trains on the same)."""
+    sim = synthetic_dataset(letters, users, 2, seed=seed + 1)
+    return sim, synthetic_non_gestures(len(sim) // 4, seed=seed + 2, symbols=letters)
+
+
+def calibration_users(letters, seed: int) -> list:
+    """What the rejection threshold is calibrated on: users left out of training (and out of the test users),
+    and non-gestures."""
+    return synthetic_dataset(letters, 10, 2, seed=seed + 3) + synthetic_non_gestures(100, seed=seed + 4,
+                                                                                    symbols=letters)
+
+
+def left_out_users(letters, seed: int) -> list:
+    """20 simulated users left out of training and calibration, 2 recordings of each letter."""
+    return synthetic_dataset(letters, 20, 2, seed=seed + 1000)
+
+
 def simulated_rows(real, skolj, users: int, epochs: int, seed: int, log) -> dict:
     """The rows that train on simulated users (sim-to-real, adaptation, left-out users), for one seed: the
     simulated users, the training seed and the calibration users all change with it."""
     rows = {}
     log(f"simulating users (seed {seed}) ...")
-    sim = synthetic_dataset(skolj, users, 2, seed=seed + 1)
-    neg = synthetic_non_gestures(len(sim) // 4, seed=seed + 2, symbols=skolj)
-    held_sim = synthetic_dataset(skolj, 20, 2, seed=seed + 1000)
+    sim, neg = training_users(skolj, users, seed)
+    held_sim = left_out_users(skolj, seed)
     held_neg = synthetic_non_gestures(200, seed=seed + 1001, symbols=skolj)
-    # the rejection threshold is calibrated on users left out of training (and out of the test users)
-    calib = synthetic_dataset(skolj, 10, 2, seed=seed + 3) + synthetic_non_gestures(100, seed=seed + 4,
-                                                                                         symbols=skolj)
+    calib = calibration_users(skolj, seed)
 
     log("sim-to-real ...")
     m_sim = train_strong(sim, negatives=neg, epochs=epochs, seed=seed, calibration=calib)

@@ -32,8 +32,8 @@ from painter import gestnet  # noqa: E402
 from painter import glovesim as GS  # noqa: E402
 from painter.gesture import ensemble, evaluate, train_strong  # noqa: E402
 from painter.glove import load_folder  # noqa: E402
+from bench_gesture import REAL, calibration_users, left_out_users, training_users  # noqa: E402  (tools/)
 
-REAL = ROOT.parent / "shared" / "data" / "dronelight-glove" / "recordings"
 LETTERS = "SKOLJ"
 MEMBER_SEED_STEP = 7919  # seeds of an ensemble's later members: far from the seeds of the other runs
 
@@ -60,20 +60,18 @@ def apply_setting(text: str) -> None:
 
 
 def one_seed(real, seed: int, users: int, epochs: int, members: int = 1) -> dict:
-    calib = GS.synthetic_dataset(LETTERS, 10, 2, seed=seed + 3) + GS.synthetic_non_gestures(100, seed=seed + 4,
-                                                                                            symbols=LETTERS)
+    calib = calibration_users(LETTERS, seed)
     models = []
     for k in range(members):  # as the shipped pair: each member on its own simulated users and seed
         member_seed = seed + MEMBER_SEED_STEP * k
-        sim = GS.synthetic_dataset(LETTERS, users, 2, seed=member_seed + 1)
-        neg = GS.synthetic_non_gestures(len(sim) // 4, seed=member_seed + 2, symbols=LETTERS)
+        sim, neg = training_users(LETTERS, users, member_seed)
         models.append(train_strong(sim, negatives=neg, epochs=epochs, seed=member_seed, calibration=calib))
     model = models[0] if members == 1 else ensemble(models, calib)
     res = evaluate(model, real)
     threshold, model.threshold = model.threshold, 0.0
     no_reject = evaluate(model, real)["accuracy"]
     model.threshold = threshold
-    held = evaluate(model, GS.synthetic_dataset(LETTERS, 20, 2, seed=seed + 1000))["accuracy"]
+    held = evaluate(model, left_out_users(LETTERS, seed))["accuracy"]
     return {"seed": seed, "real": res["accuracy"], "real_no_rejection": no_reject,
             "per_class": {k: round(v, 3) for k, v in res["per_class"].items()}, "left_out_sim_users": held}
 
