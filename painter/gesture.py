@@ -452,17 +452,18 @@ def _calibrated(net, classes: list[str], cal, cal_y: np.ndarray, frr: float) -> 
 def ensemble(models: list[GestureModel], calibration, frr: float = 0.01, card: dict | None = None) -> GestureModel:
     """One strong model of several trained apart (`gestnet.GestureEnsemble`: their probabilities averaged),
     its rejection threshold calibrated again on `calibration` (gestures of users none of them was trained on;
-    label None = not a gesture). The members must know the same symbols; the first one's exemplars (the
-    user's own recordings) are kept."""
+    label None = not a gesture). An ensemble among `models` gives its members (so a shipped ensemble can be
+    extended). The members must know the same symbols; the first one's exemplars (the user's own recordings)
+    are kept."""
     from . import gestnet
 
-    if len(models) < 2:
-        raise InputError("an ensemble needs at least two models")
     for m in models:
         if m.kind != "strong":
             raise InputError("only strong models can be combined")
-        if m.card.get("ensemble"):
-            raise InputError("a model that is already an ensemble cannot be combined again: combine its members")
+    models = [member for m in models for member in _members(m)]
+    if len(models) < 2:
+        raise InputError("an ensemble needs at least two models")
+    for m in models:
         if m.classes != models[0].classes:
             raise InputError("the models know different symbols; train them with the same --letters")
     try:
@@ -479,6 +480,18 @@ def ensemble(models: list[GestureModel], calibration, frr: float = 0.01, card: d
     model = GestureModel(net, models[0].classes, threshold, card, "strong")
     model.exemplars = models[0].exemplars
     return model
+
+
+def _members(model: GestureModel) -> list[GestureModel]:
+    """An ensemble's members as models of their own (their cards from the ensemble's); a single model as is."""
+    if not model.card.get("ensemble"):
+        return [model]
+    out = []
+    for net, card in zip(model.estimator.members, model.card["ensemble"]):
+        member = GestureModel(net, model.classes, model.threshold, dict(card), "strong")
+        member.exemplars = model.exemplars
+        out.append(member)
+    return out
 
 
 def _exemplars(recs):

@@ -100,8 +100,18 @@ def test_an_ensemble_averages_its_members_and_is_calibrated_again(small_sets, tm
     rc = main(["gesture", "combine", str(pa), str(po), "--out", str(tmp_path / "x.safetensors")])
     err = capsys.readouterr().err
     assert rc == 2 and "different symbols" in err and not (tmp_path / "x.safetensors").exists()
-    rc = main(["gesture", "combine", str(tmp_path / "ab.safetensors"), str(pa), "--out", str(tmp_path / "x.safetensors")])
-    assert rc == 2 and "already an ensemble" in capsys.readouterr().err
+    # an ensemble given to combine adds its members: a shipped pair extended by a third network
+    c = train_strong(train, negatives=neg, epochs=8, width=16, seed=2)
+    pc = c.save(tmp_path / "c.safetensors")
+    rc = main(["gesture", "combine", str(tmp_path / "ab.safetensors"), str(pc), "--out", str(tmp_path / "abc.safetensors"),
+               "--calibration-users", "3", "--json"])
+    assert rc == 0 and json.loads(capsys.readouterr().out)["members"] == 3
+    three = GestureModel.load(tmp_path / "abc.safetensors")
+    assert [m["seed"] for m in three.card["ensemble"]] == [0, 1, 2]
+    mean = (a.predict_proba(test) + b.predict_proba(test) + c.predict_proba(test)) / 3
+    np.testing.assert_allclose(three.predict_proba(test), mean, rtol=1e-4, atol=1e-6)
+    rc = main(["gesture", "combine", str(pa), "--out", str(tmp_path / "x.safetensors")])
+    assert rc == 2 and "at least two" in capsys.readouterr().err and not (tmp_path / "x.safetensors").exists()
 
 
 def test_pickle_and_garbage_model_files_are_refused(tmp_path):

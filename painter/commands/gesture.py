@@ -79,7 +79,8 @@ def register(sub) -> None:
 
     p = gs.add_parser("combine", help="one model of several strong ones trained apart (probabilities averaged), "
                                       "its rejection threshold calibrated again on simulated users")
-    p.add_argument("models", nargs="+", type=Path, help="strong models (.safetensors) knowing the same symbols")
+    p.add_argument("models", nargs="+", type=Path, help="strong models (.safetensors) knowing the same symbols; an "
+                                                               "ensemble adds its members")
     p.add_argument("--out", required=True, type=Path, help="the combined model; a JSON card is written beside it")
     p.add_argument("--calibration-users", type=int, default=300,
                    help="simulated users (and a quarter as many non-gestures per symbol) for the threshold")
@@ -285,11 +286,11 @@ def cmd_combine(args) -> int:
             "seed": args.seed, "command": "dronelight " + shlex.join(sys.argv[1:])}
     model = ensemble(models, _calibration_users(letters, args.calibration_users, args.seed), card=card)
     model.save(args.out)
-    summary = {"out": str(args.out), "members": len(models), "classes": model.classes,
+    summary = {"out": str(args.out), "members": len(model.card["ensemble"]), "classes": model.classes,
                "threshold": round(model.threshold, 4), "val_accuracy": model.card.get("val_accuracy"),
                "calibration_false_rejection": model.card.get("calibration_false_rejection"),
                "calibration_non_gestures_rejected": model.card.get("calibration_non_gestures_rejected")}
-    emit_json(summary) if args.json else info(f"combined {len(models)} models -> {args.out} "
+    emit_json(summary) if args.json else info(f"combined {len(model.card['ensemble'])} networks -> {args.out} "
                                               f"(threshold {model.threshold:.3f})")
     return 0
 
