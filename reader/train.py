@@ -19,12 +19,13 @@ POOL_BATCHES = 3  # the first epoch draws its batches from this many batches of 
 
 # per-sample augmentation of the crops: label-preserving affine jitter (what a different camera or hand
 # does to a drawn letter) and exposure gamma
-AUG = {"scale": 0.15, "rot_deg": 20.0, "shift": 0.075, "squash": (0.5, 1.15), "shear": 0.35, "keystone": 0.0, "gamma": 0.4}
+AUG = {"scale": 0.15, "rot_deg": 20.0, "shift": 0.075, "squash": (0.5, 1.15), "shear": 0.35, "keystone": 0.0, "warp": 0.0, "gamma": 0.4}
 
 
 def _augment(xb: torch.Tensor, g: torch.Generator, aug: dict | None = None) -> torch.Tensor:
-    """Per-sample affine jitter (scale, anisotropic squash of either axis, shear, rotation, shift) and
-    exposure gamma: cheap extra variety of camera angles, hands and exposures."""
+    """Per-sample affine jitter (scale, anisotropic squash of either axis, shear, rotation, shift), optional
+    keystone and smooth bend (`warp`), and exposure gamma: cheap extra variety of camera angles, lenses, hands
+    and exposures."""
     a = AUG if aug is None else aug
     b = xb.shape[0]
     u = lambda *shape: torch.rand(*shape, generator=g) - 0.5  # noqa: E731
@@ -48,6 +49,10 @@ def _augment(xb: torch.Tensor, g: torch.Generator, aug: dict | None = None) -> t
         k = u(b, 2) * 2 * a["keystone"]
         w = 1 + k[:, 0, None, None] * grid[..., 0] + k[:, 1, None, None] * grid[..., 1]
         grid = grid / w.unsqueeze(-1)
+    if a.get("warp", 0) > 0:  # a smooth bend (lens, a wide view's perspective, a hand): 3x3 random offsets
+        ctrl = u(b, 2, 3, 3) * 2 * a["warp"]
+        bend = F.interpolate(ctrl, size=tuple(xb.shape[2:]), mode="bicubic", align_corners=True)
+        grid = grid + bend.permute(0, 2, 3, 1)
     out = F.grid_sample(xb, grid, align_corners=False, padding_mode="zeros")
     gamma = torch.exp(u(b, 1, 1, 1) * 2 * a["gamma"])
     return out.clamp(0, 1) ** gamma
@@ -158,7 +163,8 @@ def train_reader(out, samples_per_class: int = 1000, epochs: int = 10, seed: int
                                       "or mixed with clutter (box overlap < 0.5) is cropped at its true box"},
                  "crop_aspect_gamma": TS.CROP_ASPECT_GAMMA,
                  "augmentation": {"what": "per-sample crop jitter: scale, anisotropic squash of one axis (x 3 "
-                                          "times in 4), shear, rotation, shift, keystone (perspective), gamma",
+                                          "times in 4), shear, rotation, shift, keystone (perspective), warp "
+                                          "(a smooth bend from 3x3 random offsets), gamma",
                                   **{k: list(v) if isinstance(v, tuple) else v for k, v in AUG.items()}}},
         "seed": seed, "epochs": epochs, "command": command,
         "executor": {"spec": ex.spec, "workers": workers},

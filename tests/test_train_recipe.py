@@ -41,3 +41,18 @@ def test_keystone_draws_one_side_larger():
         left, right = _width(img.T, slice(17, 20)), _width(img.T, slice(44, 47))
         changed += abs(top - bottom) >= 2 or abs(left - right) >= 2
     assert changed >= 6  # a random tilt each; nearly all visibly so
+
+
+def test_warp_bends_a_straight_stroke_and_is_off_by_default():
+    x = torch.zeros(8, 1, 64, 64)
+    x[:, :, 8:56, 31:33] = 1.0  # a vertical bar
+    still = T._augment(x, torch.Generator().manual_seed(3), STILL)[:, 0].numpy()
+    bent = T._augment(x, torch.Generator().manual_seed(3), dict(STILL, warp=0.1))[:, 0].numpy()
+
+    def centre_spread(img):  # how far the bar's centre wanders from row to row, in pixels
+        rows = [r for r in img[12:52] if r.max() > 0.5]
+        centres = [np.average(np.arange(64), weights=r) for r in rows]
+        return max(centres) - min(centres)
+
+    assert max(centre_spread(img) for img in still) < 0.5
+    assert sum(centre_spread(img) > 1.5 for img in bent) >= 6  # a random bend each; nearly all visibly so
