@@ -88,8 +88,9 @@ class Reader:
     #: the `none` class's probability is weighed this much more before the decision (then renormalised): a
     #: crop must look ten times more like a symbol than like clutter to be read as one. A lone straight
     #: headlight streak is otherwise read as I now and then. The bench's draws (3000 clutter-only composites,
-    #: 1520 held-out symbols), model of 2026-12-18: weight 1 reads 2.2 % of the clutter as a symbol and 0.795
-    #: of the held-out symbols; 10: 1.0 % and 0.788; 20: 0.57 % and 0.778; 30: 0.43 % and 0.770.
+    #: 1520 held-out symbols), the model before the shipped one: weight 1 reads 2.2 % of the clutter as a
+    #: symbol and 0.795 of the held-out symbols; 10: 1.0 % and 0.788; 20: 0.57 % and 0.778; 30: 0.43 % and
+    #: 0.770. The shipped model (edge draws, 2026-12-18) at 10: 0.93 % and 0.821.
     NONE_PRIOR = 10.0
 
     @torch.inference_mode()

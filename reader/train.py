@@ -135,7 +135,7 @@ def train_reader(out, samples_per_class: int = 1000, epochs: int = 10, seed: int
     torch.set_num_threads(threads)
     ex = executor if executor is not None else Executor("local", 1, progress=progress)
     try:
-        specs = TS.chunk_specs(samples_per_class, seed=seed, true_box=True)
+        specs = TS.chunk_specs(samples_per_class, seed=seed, cond=dict(TS.TRAIN, edge=TS.EDGE), true_box=True)
         total = samples_per_class * len(CLASSES)
         net, losses = fit(ex.imap(TS.render_chunk, specs, desc="render trails", failures="raise"), total, epochs,
                           seed, progress, threads_after=max(threads, os.cpu_count() or 1))
@@ -155,7 +155,7 @@ def train_reader(out, samples_per_class: int = 1000, epochs: int = 10, seed: int
                               "aspect, wobble; tracking wobble; missing pieces and dashes; glow, haze noise, "
                               "blur; stars, hot pixels, beacon dashes, headlight streaks, street lights)",
                  "samples_per_class": samples_per_class, "chunk_per_class": TS.CHUNK_PER_CLASS,
-                 "train_conditions": _jsonable(TS.TRAIN),
+                 "train_conditions": _jsonable(dict(TS.TRAIN, edge=TS.EDGE)),
                  "held_out_conditions": _jsonable(TS.HELD_OUT), "seed": seed,
                  "validation_seed": seed + 10_000, "held_out_seed": seed + 20_000,
                  "label_preserving": {"glow_sigma_max_of_letter_height": TS.GLOW_MAX_FRAC,

@@ -27,14 +27,23 @@ GLOW_MAX_FRAC = 0.05  # glow sigma at most this fraction of the letter's pixel h
 FONTS = ("futural", "futural", "futuram", "rowmans", "rowmand", "timesr", "timesi")
 TRAIN = {"yaw_deg": (-50, 50), "pitch_deg": (-20, 35), "char_px": (36, 320), "hfov_deg": (35, 95),
          "k1": (-0.3, 0.15), "noise": (0.0, 0.06), "fonts": FONTS}
+#: how the training set is drawn from TRAIN: with probability 0.6 a camera has every range (angles, field of
+#: view, size, lens) drawn from the outer 20 % at one of its ends, so that the ranges' extremes meet often;
+#: uniform draws leave the corners of the box nearly empty (`random_camera`'s `edge`; validation is uniform)
+EDGE = (0.6, 0.2)
 # conditions for the benchmark: camera angles, sizes, lens and noise outside the training ranges (its fonts are
 # two of the training fonts, the single-stroke ones a drone paints: letterforms are not held out)
 HELD_OUT = {"yaw_deg": (50, 60), "pitch_deg": (35, 42), "char_px": (320, 380), "hfov_deg": (95, 110),
             "k1": (-0.38, -0.3), "noise": (0.06, 0.08), "fonts": ("futural", "rowmans")}
 
 
-def _uniform(rng, lo_hi, signed: bool = False):
+def _uniform(rng, lo_hi, signed: bool = False, edge: float = 0.0):
+    """Uniform in lo_hi (either sign with `signed`); with `edge` > 0, in that fraction of it at one end or the
+    other (the edges of the ranges, where their extremes meet, are drawn more often)."""
     lo, hi = lo_hi
+    if edge > 0:
+        w = (hi - lo) * edge
+        lo, hi = (lo, lo + w) if rng.random() < 0.5 else (hi - w, hi)
     v = rng.uniform(lo, hi)
     return -v if signed and rng.random() < 0.5 else v
 
@@ -86,16 +95,20 @@ def _hand_variation(strokes, rng) -> list[np.ndarray]:
 
 def random_camera(rng, cond=TRAIN, width: int = 640, height: int = 360) -> tuple[Camera, float]:
     """A camera looking at a 1 m tall symbol centred at (0, 0, 1.5) from a random angle; and the pixel height."""
-    hfov = _uniform(rng, cond["hfov_deg"])
+    # `edge` (p, fraction): with probability p, every camera range is drawn from that fraction at one of its ends
+    e = cond["edge"][1] if "edge" in cond and rng.random() < cond["edge"][0] else 0.0
+    hfov = _uniform(rng, cond["hfov_deg"], edge=e)
     f = (width / 2) / np.tan(np.radians(hfov) / 2)
-    char_px = np.exp(_uniform(rng, np.log(cond["char_px"])))
+    char_px = np.exp(_uniform(rng, np.log(cond["char_px"]), edge=e))
     dist = float(np.clip(f / char_px, 1.5, 80))
-    yaw, pitch = np.radians(_uniform(rng, cond["yaw_deg"], signed=True)), np.radians(_uniform(rng, cond["pitch_deg"]))
+    yaw = np.radians(_uniform(rng, (0, max(np.abs(cond["yaw_deg"]))), signed=True, edge=e) if e
+                     else _uniform(rng, cond["yaw_deg"], signed=True))
+    pitch = np.radians(_uniform(rng, cond["pitch_deg"], edge=e))
     centre = np.array([0.0, 0.0, 1.5])
     pos = centre + dist * np.array([np.sin(yaw) * np.cos(pitch), -np.cos(yaw) * np.cos(pitch), -np.sin(pitch)])
     # the symbol anywhere in the middle of the frame: lens distortion bends it more off-centre
     look = centre + rng.uniform(-0.25, 0.25, 3) * np.array([width / f * dist, 0, height / f * dist])
-    k1 = _uniform(rng, cond["k1"])
+    k1 = _uniform(rng, cond["k1"], edge=e)
     cam = Camera(width=width, height=height, hfov_deg=float(hfov), distortion=(k1, k1 * rng.uniform(-0.3, 0.3), 0, 0),
                  position=tuple(pos), look_at=tuple(look))
     return cam, char_px

@@ -56,3 +56,21 @@ def test_warp_bends_a_straight_stroke_and_is_off_by_default():
 
     assert max(centre_spread(img) for img in still) < 0.5
     assert sum(centre_spread(img) > 1.5 for img in bent) >= 6  # a random bend each; nearly all visibly so
+
+
+def test_training_cameras_meet_at_the_edges_of_the_ranges_and_validation_stays_uniform():
+    from reader import trainset as TS
+
+    def fovs(cond, seed):
+        rng = np.random.default_rng(seed)
+        return np.array([TS.random_camera(rng, cond)[0].hfov_deg for _ in range(400)])
+
+    lo, hi = TS.TRAIN["hfov_deg"]
+    edge = fovs(dict(TS.TRAIN, edge=(1.0, 0.2)), 0)
+    outer = (edge <= lo + 0.2 * (hi - lo)) | (edge >= hi - 0.2 * (hi - lo))
+    assert outer.all() and 0.3 < np.mean(edge < (lo + hi) / 2) < 0.7  # both ends
+    uniform = fovs(TS.TRAIN, 0)
+    assert 0.3 < np.mean((uniform > lo + 0.2 * (hi - lo)) & (uniform < hi - 0.2 * (hi - lo))) < 0.9
+    shipped = fovs(dict(TS.TRAIN, edge=TS.EDGE), 1)  # the training draw: the edges far more often than uniform
+    share = np.mean((shipped <= lo + 0.2 * (hi - lo)) | (shipped >= hi - 0.2 * (hi - lo)))
+    assert share > 0.6 > np.mean(~((uniform > lo + 0.2 * (hi - lo)) & (uniform < hi - 0.2 * (hi - lo))))
