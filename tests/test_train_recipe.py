@@ -66,11 +66,13 @@ def test_training_cameras_meet_at_the_edges_of_the_ranges_and_validation_stays_u
         return np.array([TS.random_camera(rng, cond)[0].hfov_deg for _ in range(400)])
 
     lo, hi = TS.TRAIN["hfov_deg"]
+
+    def outer(f):  # in the outer 20 % of the range, at either end
+        return (f <= lo + 0.2 * (hi - lo)) | (f >= hi - 0.2 * (hi - lo))
+
     edge = fovs(dict(TS.TRAIN, edge=(1.0, 0.2)), 0)
-    outer = (edge <= lo + 0.2 * (hi - lo)) | (edge >= hi - 0.2 * (hi - lo))
-    assert outer.all() and 0.3 < np.mean(edge < (lo + hi) / 2) < 0.7  # both ends
+    assert outer(edge).all() and 0.3 < np.mean(edge < (lo + hi) / 2) < 0.7  # both ends
     uniform = fovs(TS.TRAIN, 0)
-    assert 0.3 < np.mean((uniform > lo + 0.2 * (hi - lo)) & (uniform < hi - 0.2 * (hi - lo))) < 0.9
+    assert 0.3 < np.mean(~outer(uniform)) < 0.9
     shipped = fovs(dict(TS.TRAIN, edge=TS.EDGE), 1)  # the training draw: the edges far more often than uniform
-    share = np.mean((shipped <= lo + 0.2 * (hi - lo)) | (shipped >= hi - 0.2 * (hi - lo)))
-    assert share > 0.6 > np.mean(~((uniform > lo + 0.2 * (hi - lo)) & (uniform < hi - 0.2 * (hi - lo))))
+    assert np.mean(outer(shipped)) > 0.6 > np.mean(outer(uniform))
