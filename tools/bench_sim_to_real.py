@@ -14,7 +14,8 @@ from seed to seed, so a change must be measured over many seeds (20: a standard 
 error was 0.014-0.046 on 20 seeds, against about 0.037 for two unpaired means.
 
 `--set` changes a constant of `painter.glovesim` for the run (e.g. `UNEVEN_PACE_P=0`, `CLASP_LEAD_S=-0.05:0.5`
-for a range), or of the network's training augmentation with an `aug.` prefix (`aug.rot=45`). The left-out
+for a range), of `painter.gestnet` with a `net.` prefix (`net.USE_DURATION=0`), or of the network's training
+augmentation with an `aug.` prefix (`aug.rot=45`). The left-out
 simulated users are drawn from the same, changed simulator.
 """
 import argparse
@@ -49,14 +50,22 @@ def apply_setting(text: str) -> None:
             raise SystemExit(f"--set {text}: gestnet.AUG has no {key!r} (it has {', '.join(gestnet.AUG)})")
         gestnet.AUG[key] = float(value)
         return
-    if not name.isupper() or not hasattr(GS, name):
-        raise SystemExit(f"--set {text}: painter.glovesim has no constant {name!r}")
-    old = getattr(GS, name)
+    module, where = GS, "painter.glovesim"
+    if name.startswith("net."):
+        module, where, name = gestnet, "painter.gestnet", name[4:]
+    if not name.isupper() or not hasattr(module, name):
+        raise SystemExit(f"--set {text}: {where} has no constant {name!r}")
+    old = getattr(module, name)
     try:
-        new = tuple(float(v) for v in value.split(":")) if isinstance(old, tuple) else type(old)(value)
+        if isinstance(old, bool):
+            if value.lower() not in ("0", "1", "true", "false"):
+                raise ValueError
+            new = value.lower() in ("1", "true")
+        else:
+            new = tuple(float(v) for v in value.split(":")) if isinstance(old, tuple) else type(old)(value)
     except ValueError:
         raise SystemExit(f"--set {text}: {value!r} is not a {type(old).__name__}") from None
-    setattr(GS, name, new)
+    setattr(module, name, new)
 
 
 def one_seed(real, seed: int, users: int, epochs: int, members: int = 1) -> dict:
