@@ -101,7 +101,10 @@ def random_camera(rng, cond=TRAIN, width: int = 640, height: int = 360) -> tuple
     f = (width / 2) / np.tan(np.radians(hfov) / 2)
     char_px = np.exp(_uniform(rng, np.log(cond["char_px"]), edge=e))
     dist = float(np.clip(f / char_px, 1.5, 80))
-    yaw = np.radians(_uniform(rng, (0, max(np.abs(cond["yaw_deg"]))), signed=True, edge=e) if e
+    # yaw is symmetric: its edge is a large angle to either side (the outer end of 0..max |yaw|); a frontal
+    # camera is the middle of the range, not one of its extremes
+    y_max = max(np.abs(cond["yaw_deg"]))
+    yaw = np.radians(_uniform(rng, (y_max * (1 - e), y_max), signed=True) if e
                      else _uniform(rng, cond["yaw_deg"], signed=True))
     pitch = np.radians(_uniform(rng, cond["pitch_deg"], edge=e))
     centre = np.array([0.0, 0.0, 1.5])

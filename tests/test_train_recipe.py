@@ -76,3 +76,18 @@ def test_training_cameras_meet_at_the_edges_of_the_ranges_and_validation_stays_u
     assert 0.3 < np.mean(~outer(uniform)) < 0.9
     shipped = fovs(dict(TS.TRAIN, edge=TS.EDGE), 1)  # the training draw: the edges far more often than uniform
     assert np.mean(outer(shipped)) > 0.6 > np.mean(outer(uniform))
+
+
+def test_an_edge_camera_looks_from_far_to_one_side_never_from_the_front():
+    """yaw's range is symmetric: its extremes are large angles to the left and the right, not 0."""
+    from reader import trainset as TS
+
+    rng = np.random.default_rng(3)
+    cams = [TS.random_camera(rng, dict(TS.TRAIN, edge=(1.0, 0.2)))[0] for _ in range(300)]
+    yaw = np.degrees([np.arctan2(c.position[0], -c.position[1]) for c in cams])
+    y_max = max(abs(v) for v in TS.TRAIN["yaw_deg"])
+    assert (np.abs(yaw) >= 0.8 * y_max - 1e-6).all() and (np.abs(yaw) <= y_max + 1e-6).all()
+    assert 0.3 < np.mean(yaw > 0) < 0.7  # both sides
+    uniform = np.degrees([np.arctan2(c.position[0], -c.position[1])
+                          for c in (TS.random_camera(rng, TS.TRAIN)[0] for _ in range(300))])
+    assert np.mean(np.abs(uniform) < 0.5 * y_max) > 0.3  # the uniform draw still looks from the front often
