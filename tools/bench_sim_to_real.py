@@ -40,7 +40,8 @@ MEMBER_SEED_STEP = 7919  # seeds of an ensemble's later members: far from the se
 
 
 def apply_setting(text: str) -> None:
-    """NAME=VALUE: a constant of painter.glovesim, or `aug.KEY=VALUE` for gestnet.AUG; `a:b` is a range."""
+    """NAME=VALUE: a constant of painter.glovesim, `net.NAME=VALUE` of painter.gestnet, or `aug.KEY=VALUE` for
+    gestnet.AUG; `a:b` is a range, a boolean is 0/1/true/false."""
     name, _, value = text.partition("=")
     if not value:
         raise SystemExit(f"--set {text}: expected NAME=VALUE")
