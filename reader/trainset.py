@@ -40,9 +40,13 @@ HELD_OUT = {"yaw_deg": (50, 60), "pitch_deg": (35, 42), "char_px": (320, 380), "
 
 def _uniform(rng, lo_hi, signed: bool = False, edge: float = 0.0):
     """Uniform in lo_hi (either sign with `signed`); with `edge` > 0, in that fraction of it at one end or the
-    other (the edges of the ranges, where their extremes meet, are drawn more often)."""
+    other (the edges of the ranges, where their extremes meet, are drawn more often). A signed range is
+    symmetric, so its edge is the outer end of its magnitude, to either side: 0 is its middle, not an extreme."""
     lo, hi = lo_hi
-    if edge > 0:
+    if signed and edge > 0:
+        hi = max(abs(lo), abs(hi))
+        lo = hi * (1 - edge)
+    elif edge > 0:
         w = (hi - lo) * edge
         lo, hi = (lo, lo + w) if rng.random() < 0.5 else (hi - w, hi)
     v = rng.uniform(lo, hi)
@@ -102,11 +106,7 @@ def random_camera(rng, cond=TRAIN, width: int = 640, height: int = 360) -> tuple
     f = (width / 2) / np.tan(np.radians(hfov) / 2)
     char_px = np.exp(_uniform(rng, np.log(cond["char_px"]), edge=e))
     dist = float(np.clip(f / char_px, 1.5, 80))
-    # yaw is symmetric: its edge is a large angle to either side (the outer end of 0..max |yaw|); a frontal
-    # camera is the middle of the range, not one of its extremes
-    y_max = max(np.abs(cond["yaw_deg"]))
-    yaw = np.radians(_uniform(rng, (y_max * (1 - e), y_max), signed=True) if e
-                     else _uniform(rng, cond["yaw_deg"], signed=True))
+    yaw = np.radians(_uniform(rng, cond["yaw_deg"], signed=True, edge=e))  # an edge: a large angle to either side
     pitch = np.radians(_uniform(rng, cond["pitch_deg"], edge=e))
     centre = np.array([0.0, 0.0, 1.5])
     pos = centre + dist * np.array([np.sin(yaw) * np.cos(pitch), -np.cos(yaw) * np.cos(pitch), -np.sin(pitch)])

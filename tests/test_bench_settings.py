@@ -1,6 +1,5 @@
 """`tools/bench_sim_to_real.py --set`: the constants a run may change, and the clear error for any other."""
 import importlib.util
-import sys
 from pathlib import Path
 
 import pytest
@@ -22,8 +21,7 @@ def bench(monkeypatch):
         monkeypatch.setattr(gestnet, name, getattr(gestnet, name))
     monkeypatch.setattr(GS, "UNEVEN_PACE_P", GS.UNEVEN_PACE_P)
     monkeypatch.setitem(gestnet.AUG, "rot", gestnet.AUG["rot"])
-    yield mod
-    sys.modules.pop("bench_sim_to_real_under_test", None)
+    return mod
 
 
 def test_net_prefix_sets_a_gestnet_constant_and_parses_booleans(bench):
