@@ -27,18 +27,16 @@ def test_network_is_small_and_covers_the_glyph_library():
     assert set(CLASSES) == set(SYMBOLS) | {NONE}
 
 
-def test_the_folded_network_it_reads_with_gives_the_network_s_probabilities(reader):
-    """`classify` runs a copy with each batch norm folded into its convolution; the trained network itself
-    (what `save` writes) keeps its batch norms."""
+def test_classify_gives_the_network_s_probabilities_with_the_none_prior(reader):
+    """`classify` runs a channels-last inference copy; it must give the trained network's own probabilities
+    (what `save` writes), with the `none` class weighed by `NONE_PRIOR`."""
     X, _ = TS.make_dataset(1, seed=4, classes=("K", "8", NONE))
     with torch.no_grad():
         p = torch.softmax(reader.net(torch.from_numpy(X).unsqueeze(1)), dim=1).numpy()
     p[:, CLASSES.index(NONE)] *= Reader.NONE_PRIOR
     p /= p.sum(axis=1, keepdims=True)
     np.testing.assert_allclose(reader.classify(X), p, atol=1e-5)
-    fast = reader.net.for_inference()
-    assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in fast.modules())
-    assert any(isinstance(m, torch.nn.BatchNorm2d) for m in reader.net.modules())
+    assert not reader.net.training  # a loaded reader never updates its batch norms
 
 
 def test_safetensors_round_trip_keeps_the_predictions(tmp_path, reader):
