@@ -334,10 +334,12 @@ def _load_strong(path: Path) -> GestureModel:
         classes = card["classes"]
         canonical = bool(card.get("canonical", False))
         if card.get("ensemble"):
-            net = gestnet.GestureEnsemble([gestnet.GestureNet(len(classes), int(m.get("width") or 64), canonical)
+            net = gestnet.GestureEnsemble([gestnet.GestureNet(len(classes), int(m.get("width") or 64), canonical,
+                                                              int(m.get("context") or 0))
                                            for m in card["ensemble"]])
         else:
-            net = gestnet.GestureNet(len(classes), int(card.get("width", 64)), canonical)
+            net = gestnet.GestureNet(len(classes), int(card.get("width", 64)), canonical,
+                                     int(card.get("context") or 0))
         seqs = state.pop("exemplar_sequences", None)
         state.pop("exemplar_features", None)  # paper-feature exemplars of models before 2026-12-14: not used
         net.load_state_dict(state)
@@ -391,13 +393,14 @@ def train_rf(recs, seed: int = 0, n_estimators: int = 200, max_depth: int | None
 
 def train_strong(recs, seed: int = 0, negatives=(), epochs: int = 20, width: int = 64, frr: float = 0.01,
                  real_weight: float = 1.0, card: dict | None = None, progress=None, calibration=None,
-                 canonical: bool = True) -> GestureModel:
+                 canonical: bool = True, context: int | None = None) -> GestureModel:
     """The user-independent CNN (`painter.gestnet`); recordings that are not synthetic weigh `real_weight`
     times more. The rejection threshold is the `frr` quantile of the best symbol probability on
     `calibration` (gestures of users left out of training; label None = not a gesture), or, without it, on
     10 % of the gestures held out of training (same users: an optimistic calibration)."""
     from . import gestnet
 
+    context = gestnet.CONTEXT if context is None else int(context)
     X, y = _with_negatives(recs, negatives)
     classes = sorted(set(y) - {REJECT}) + ([REJECT] if REJECT in set(y) else [])
     yi = np.array([classes.index(c) for c in y])
@@ -409,11 +412,11 @@ def train_strong(recs, seed: int = 0, negatives=(), epochs: int = 20, width: int
     w = np.where(real, real_weight, 1.0)
     tr = ~val
     net = gestnet.fit(raw[tr], dur[tr], yi[tr], len(classes), w[tr], epochs=epochs, width=width, seed=seed,
-                      progress=progress, canonical=canonical)
+                      progress=progress, canonical=canonical, context=context)
     cal = calibration or [X[i] for i in np.flatnonzero(val)]
     cal_y = _labels(calibration) if calibration else y[val]
     threshold, stats = _calibrated(net, classes, cal, cal_y, frr)
-    card = dict(card or {}, model="strong", seed=seed, width=width, epochs=epochs, canonical=canonical,
+    card = dict(card or {}, model="strong", seed=seed, width=width, context=context, epochs=epochs, canonical=canonical,
                 n_train=int(tr.sum()), n_negatives=len(negatives), n_real=int(real.sum()), real_weight=real_weight,
                 **stats,
                 calibration=(f"{'users left out of training' if calibration else '10% held out'}, "
@@ -473,7 +476,8 @@ def ensemble(models: list[GestureModel], calibration, frr: float = 0.01, card: d
     net.eval()
     calibration = list(calibration)
     threshold, stats = _calibrated(net, models[0].classes, calibration, _labels(calibration), frr)
-    members = [{k: m.card.get(k) for k in ("command", "seed", "width", "epochs", "canonical", "data", "val_accuracy")}
+    members = [{k: m.card.get(k) for k in ("command", "seed", "width", "context", "epochs", "canonical", "data",
+                                           "val_accuracy")}
                for m in models]
     card = dict(card or {}, model="strong", canonical=net.canonical, ensemble=members, **stats,
                 calibration=f"users left out of every member's training, false rejection {frr}")

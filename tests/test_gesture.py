@@ -81,8 +81,8 @@ def test_an_ensemble_averages_its_members_and_is_calibrated_again(small_sets, tm
     from reader.cli import main
 
     train, test, neg = small_sets
-    a = train_strong(train, negatives=neg, epochs=8, width=16, seed=0)
-    b = train_strong(train, negatives=neg, epochs=8, width=16, seed=1)
+    a = train_strong(train, negatives=neg, epochs=8, width=16, seed=0, context=0)  # members may differ in depth
+    b = train_strong(train, negatives=neg, epochs=8, width=16, seed=1, context=2)
     pa, pb = a.save(tmp_path / "a.safetensors"), b.save(tmp_path / "b.safetensors")
     rc = main(["gesture", "combine", str(pa), str(pb), "--out", str(tmp_path / "ab.safetensors"),
                "--calibration-users", "3", "--json"])
@@ -92,6 +92,7 @@ def test_an_ensemble_averages_its_members_and_is_calibrated_again(small_sets, tm
     mean = (a.predict_proba(test) + b.predict_proba(test)) / 2
     np.testing.assert_allclose(both.predict_proba(test), mean, rtol=1e-4, atol=1e-6)
     assert [m["seed"] for m in both.card["ensemble"]] == [0, 1]
+    assert [m["context"] for m in both.card["ensemble"]] == [0, 2]
     assert both.card["n_calibration"] == 3 * 3 + 40  # 3 users x 3 symbols, and the non-gestures
     assert both.threshold == pytest.approx(summary["threshold"], abs=1e-4)
     assert both.threshold not in (a.threshold, b.threshold)  # its own threshold, not a member's
@@ -161,6 +162,9 @@ def test_cli_synth_train_eval_classify(tmp_path, capsys):
     assert rc == 2 and len(err.strip().splitlines()) == 1
     rc, _, err = run("gesture", "synth", "--users", "0", "--out", tmp_path / "x")
     assert rc == 2 and "--users" in err
+    rc, _, err = run("gesture", "train", "--out", tmp_path / "c.safetensors", "--synthetic-users", "2",
+                     "--letters", "SO", "--context", "9")
+    assert rc == 2 and "--context" in err and not (tmp_path / "c.safetensors").exists()
 
 
 def test_gravity_frame_puts_the_mean_on_z_and_keeps_every_sample_length():
@@ -258,3 +262,26 @@ def test_the_users_recordings_are_a_second_opinion_only_near_their_gestures():
     np.testing.assert_allclose(out[0, [0, 4]], proba[0, [0, 4]])   # the symbols not recorded keep theirs
     np.testing.assert_allclose(out[1:], proba[1:], atol=1e-4)        # far: unchanged
     assert near[1] < 1e-4 and near[2] < 1e-4
+
+
+def test_context_blocks_let_the_network_see_the_whole_gesture():
+    import torch
+
+    from painter import gestnet
+
+    def the_middle_sees_the_start(context):
+        torch.manual_seed(0)
+        net = gestnet.GestureNet(4, width=8, context=context).eval()
+        x = torch.randn(1, gestnet.CHANNELS, gestnet.SEQ_LEN)
+        y = x.clone()
+        y[:, :, :2] += 5.0  # change only the first samples of the gesture
+        with torch.no_grad():
+            mid = net.features(x).shape[-1] // 2
+            return not torch.allclose(net.features(x)[..., mid], net.features(y)[..., mid])
+
+    assert not the_middle_sees_the_start(0)  # the plain blocks see 28 of the 64 points
+    assert not the_middle_sees_the_start(1)
+    assert the_middle_sees_the_start(2)
+    n0 = sum(p.numel() for p in gestnet.GestureNet(39, context=0).parameters())
+    n2 = sum(p.numel() for p in gestnet.GestureNet(39, context=2).parameters())
+    assert n0 < n2 < 2 * n0

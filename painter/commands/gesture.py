@@ -73,6 +73,9 @@ def register(sub) -> None:
                         "means strong, anything else rf")
     p.add_argument("--epochs", type=int, default=20, help="strong model: training epochs")
     p.add_argument("--real-weight", type=float, default=10.0, help="strong model: weight of a real recording")
+    p.add_argument("--context", type=int, default=None,
+                   help="strong model: dilated blocks that let the network see the whole gesture (default 2; 0: "
+                        "the four plain blocks of the models before 2026-12-20)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_train)
@@ -236,6 +239,8 @@ def cmd_train(args) -> int:
                              f"(use {MODEL_SUFFIX[args.model]})")
     _positive("--per-user", args.per_user)
     _positive("--epochs", args.epochs)
+    if args.context is not None and not 0 <= args.context <= 4:
+        raise InputError(f"--context must be 0 to 4, got {args.context}")
     letters = _letters(args.letters)
     recs = []
     for d in args.data:
@@ -255,7 +260,7 @@ def cmd_train(args) -> int:
         n_cal = max(4, args.synthetic_users // 10) if args.synthetic_users else 0
         calibration = _calibration_users(letters, n_cal, args.seed) if n_cal else None
         card["data"]["calibration_users"] = n_cal
-        kw.update(epochs=args.epochs, real_weight=args.real_weight, calibration=calibration)
+        kw.update(epochs=args.epochs, real_weight=args.real_weight, calibration=calibration, context=args.context)
         if not args.json:
             kw["progress"] = lambda ep, loss: info(f"epoch {ep}/{args.epochs} loss {loss:.3f}")
     model = train(recs, model=args.model, seed=args.seed, negatives=negatives, **kw)
