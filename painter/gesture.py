@@ -400,7 +400,6 @@ def train_strong(recs, seed: int = 0, negatives=(), epochs: int = 20, width: int
     10 % of the gestures held out of training (same users: an optimistic calibration)."""
     from . import gestnet
 
-    context = gestnet.CONTEXT if context is None else int(context)
     X, y = _with_negatives(recs, negatives)
     classes = sorted(set(y) - {REJECT}) + ([REJECT] if REJECT in set(y) else [])
     yi = np.array([classes.index(c) for c in y])
@@ -416,7 +415,8 @@ def train_strong(recs, seed: int = 0, negatives=(), epochs: int = 20, width: int
     cal = calibration or [X[i] for i in np.flatnonzero(val)]
     cal_y = _labels(calibration) if calibration else y[val]
     threshold, stats = _calibrated(net, classes, cal, cal_y, frr)
-    card = dict(card or {}, model="strong", seed=seed, width=width, context=context, epochs=epochs, canonical=canonical,
+    card = dict(card or {}, model="strong", seed=seed, width=width, context=net.context, epochs=epochs,
+                canonical=canonical,
                 n_train=int(tr.sum()), n_negatives=len(negatives), n_real=int(real.sum()), real_weight=real_weight,
                 **stats,
                 calibration=(f"{'users left out of training' if calibration else '10% held out'}, "

@@ -276,8 +276,9 @@ def test_context_blocks_let_the_network_see_the_whole_gesture():
         y = x.clone()
         y[:, :, :2] += 5.0  # change only the first samples of the gesture
         with torch.no_grad():
-            mid = net.features(x).shape[-1] // 2
-            return not torch.allclose(net.features(x)[..., mid], net.features(y)[..., mid])
+            fx, fy = net.features(x), net.features(y)
+        mid = fx.shape[-1] // 2
+        return not torch.allclose(fx[..., mid], fy[..., mid])
 
     assert not the_middle_sees_the_start(0)  # the plain blocks see 28 of the 64 points
     assert not the_middle_sees_the_start(1)
