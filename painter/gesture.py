@@ -15,7 +15,7 @@ import zipfile
 from pathlib import Path
 
 import numpy as np
-from scipy.signal import butter, filtfilt
+from scipy.signal import butter, lfilter, lfilter_zi
 
 from .errors import InputError
 from .fileio import atomic_write_bytes, atomic_write_text, read_json
@@ -30,27 +30,57 @@ _LEGACY_MODEL = _MODELS / "gesture.skops"
 
 
 _BUTTER = butter(3, 0.2)  # the paper's low-pass, designed once
+PAD = 3 * len(_BUTTER[0])  # filtfilt's odd extension at either end: 12 samples, fewer for a gesture shorter than 13
+
+
+def _accel(rec: ImuRecording | np.ndarray) -> np.ndarray:
+    accel = rec.accel if isinstance(rec, ImuRecording) else np.asarray(rec, dtype=float)
+    if accel.ndim != 2 or accel.shape[1] != 3 or len(accel) < N_WINDOWS:
+        raise InputError(f"a gesture needs at least {N_WINDOWS} samples of 3 axes, got shape {accel.shape}")
+    return accel
+
+
+def _smoothed_many(recs) -> list[np.ndarray]:
+    """The paper's low-pass of each gesture, filtfilt(butter(3, 0.2)) of each axis as scipy computes it (odd
+    extension of up to `PAD` samples at either end, initial conditions from the first sample), for all gestures at
+    once: their extended signals are stacked left-aligned and filtered along time in one pass each way. The
+    filter is causal, so what lies after a gesture's end in its row never reaches its own samples."""
+    accels = [_accel(r) for r in recs]
+    if not accels:
+        return []
+    b, a = _BUTTER
+    pads = [min(PAD, len(x) - 1) for x in accels]
+    lens = np.array([len(x) + 2 * p for x, p in zip(accels, pads)])
+    ext = np.zeros((len(accels), lens.max(), 3))
+    for i, (x, p) in enumerate(zip(accels, pads)):  # scipy's odd extension
+        ext[i, :lens[i]] = np.concatenate([2 * x[0] - x[p:0:-1], x, 2 * x[-1] - x[-2:-p - 2:-1]])
+    zi = lfilter_zi(b, a)[None, :, None]
+    fwd, _ = lfilter(b, a, ext, axis=1, zi=zi * ext[:, :1])
+    t = np.arange(lens.max())
+    back = np.clip(lens[:, None] - 1 - t[None, :], 0, None)  # each row's own samples, last first
+    rev = np.take_along_axis(fwd, back[:, :, None], axis=1)
+    out, _ = lfilter(b, a, rev, axis=1, zi=zi * rev[:, :1])
+    return [out[i, :lens[i]][::-1][p:p + len(x)] for i, (x, p) in enumerate(zip(accels, pads))]
 
 
 def _smoothed(rec: ImuRecording | np.ndarray) -> np.ndarray:
     """The paper's low-pass of one gesture: filtfilt(butter(3, 0.2)) of each axis."""
-    accel = rec.accel if isinstance(rec, ImuRecording) else np.asarray(rec, dtype=float)
-    if accel.ndim != 2 or accel.shape[1] != 3 or len(accel) < N_WINDOWS:
-        raise InputError(f"a gesture needs at least {N_WINDOWS} samples of 3 axes, got shape {accel.shape}")
-    b, a = _BUTTER
-    return filtfilt(b, a, accel, axis=0, padlen=min(3 * max(len(a), len(b)), len(accel) - 1))
+    return _smoothed_many([rec])[0]
 
 
-def paper_features(rec: ImuRecording | np.ndarray) -> np.ndarray:
-    """The paper's 30 features of one gesture: filtfilt(butter(3, 0.2)) then 10 window means per axis."""
-    smooth = _smoothed(rec)
+def _window_means(smooth: np.ndarray) -> np.ndarray:
     w = len(smooth) // N_WINDOWS
     return smooth[: w * N_WINDOWS].reshape(N_WINDOWS, w, 3).mean(axis=1).T.reshape(-1)
 
 
+def paper_features(rec: ImuRecording | np.ndarray) -> np.ndarray:
+    """The paper's 30 features of one gesture: filtfilt(butter(3, 0.2)) then 10 window means per axis."""
+    return _window_means(_smoothed(rec))
+
+
 def feature_matrix(recs) -> np.ndarray:
     """Paper features of many recordings, one row each."""
-    return np.vstack([paper_features(r) for r in recs])
+    return np.vstack([_window_means(s) for s in _smoothed_many(recs)])
 
 
 EXEMPLAR_LEN = 32  # points a gesture is resampled to for DTW against the user's own recordings
@@ -59,11 +89,13 @@ DTW_BAND = EXEMPLAR_LEN // 8  # Sakoe-Chiba band: two gestures' timings may diff
 
 def exemplar_sequences(recs) -> np.ndarray:
     """(n, EXEMPLAR_LEN, 3): each gesture low-passed as the paper does, resampled over its whole duration."""
-    out = np.empty((len(recs), EXEMPLAR_LEN, 3))
-    for i, r in enumerate(recs):
-        smooth = _smoothed(r)
-        pos = np.linspace(0, len(smooth) - 1, EXEMPLAR_LEN)
-        out[i] = np.column_stack([np.interp(pos, np.arange(len(smooth)), smooth[:, k]) for k in range(3)])
+    smooth = _smoothed_many(recs)
+    out = np.empty((len(smooth), EXEMPLAR_LEN, 3))
+    for i, x in enumerate(smooth):
+        pos = np.linspace(0, len(x) - 1, EXEMPLAR_LEN)
+        lo = np.minimum(pos.astype(int), len(x) - 2)
+        w = (pos - lo)[:, None]
+        out[i] = x[lo] + w * (x[lo + 1] - x[lo])  # np.interp's formula, all axes at once
     return out
 
 

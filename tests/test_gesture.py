@@ -25,6 +25,29 @@ def test_paper_features_are_window_means_of_the_smoothed_signal():
         paper_features(np.zeros((9, 3)))
 
 
+def test_the_low_pass_of_many_gestures_at_once_is_scipys_filtfilt_of_each(recordings_dir):
+    """`_smoothed_many` filters all gestures in one pass each way; every gesture must come out exactly as the
+    paper's filtfilt makes it, short ones (whose odd extension is shorter) and real recordings included."""
+    from scipy.signal import butter, filtfilt
+
+    from painter.gesture import _smoothed_many, exemplar_sequences, feature_matrix
+
+    rng = np.random.default_rng(4)
+    recs = [rng.normal(size=(n, 3)) for n in (10, 11, 12, 13, 14, 57, 120)] + load_folder(recordings_dir)[:6]
+    b, a = butter(3, 0.2)
+    want = [filtfilt(b, a, getattr(r, "accel", r), axis=0, padlen=min(12, len(getattr(r, "accel", r)) - 1))
+            for r in recs]
+    for got, ref in zip(_smoothed_many(recs), want):
+        np.testing.assert_array_equal(got, ref)
+    np.testing.assert_array_equal(feature_matrix(recs), np.vstack([paper_features(r) for r in recs]))
+    one = [exemplar_sequences([r])[0] for r in recs]
+    np.testing.assert_allclose(exemplar_sequences(recs), one, rtol=0, atol=1e-15)
+    pos = np.linspace(0, len(want[-1]) - 1, 32)  # the resampling is np.interp's
+    np.testing.assert_allclose(one[-1][:, 0], np.interp(pos, np.arange(len(want[-1])), want[-1][:, 0]), atol=1e-12)
+    with pytest.raises(InputError):
+        _smoothed_many([np.zeros((20, 3)), np.zeros((9, 3))])
+
+
 def test_paper_protocol_on_the_shared_recordings(recordings_dir):
     # the paper's grid takes a minute on a busy machine; `gesture paper` and the benchmark run it in full
     res = paper_protocol(load_folder(recordings_dir), seed=0, grid={"n_estimators": [50, 100], "max_depth": [2, 3]})
