@@ -46,6 +46,8 @@ def _smoothed_many(recs) -> list[np.ndarray]:
     once: their extended signals are stacked left-aligned and filtered along time in one pass each way. The
     filter is causal, so what lies after a gesture's end in its row never reaches its own samples."""
     accels = [_accel(r) for r in recs]
+    if len(accels) > 1024:  # bounded memory: a few (1024, longest + 24, 3) arrays at a time
+        return [x for k in range(0, len(accels), 1024) for x in _smoothed_many(accels[k:k + 1024])]
     if not accels:
         return []
     b, a = _BUTTER

@@ -44,6 +44,9 @@ def test_the_low_pass_of_many_gestures_at_once_is_scipys_filtfilt_of_each(record
     np.testing.assert_allclose(exemplar_sequences(recs), one, rtol=0, atol=1e-15)
     pos = np.linspace(0, len(want[-1]) - 1, 32)  # the resampling is np.interp's
     np.testing.assert_allclose(one[-1][:, 0], np.interp(pos, np.arange(len(want[-1])), want[-1][:, 0]), atol=1e-12)
+    many = [rng.normal(size=(int(n), 3)) for n in rng.integers(10, 90, 1100)]  # more than one pass holds
+    for got, x in zip(_smoothed_many(many), many):
+        np.testing.assert_array_equal(got, filtfilt(b, a, x, axis=0, padlen=min(12, len(x) - 1)))
     with pytest.raises(InputError):
         _smoothed_many([np.zeros((20, 3)), np.zeros((9, 3))])
 
