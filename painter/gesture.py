@@ -30,7 +30,8 @@ _LEGACY_MODEL = _MODELS / "gesture.skops"
 
 
 _BUTTER = butter(3, 0.2)  # the paper's low-pass, designed once
-PAD = 3 * len(_BUTTER[0])  # filtfilt's odd extension at either end: 12 samples, fewer for a gesture shorter than 13
+#: filtfilt's default odd extension at either end: 12 samples, fewer for a gesture shorter than 13
+PAD = 3 * max(map(len, _BUTTER))
 
 
 def _accel(rec: ImuRecording | np.ndarray) -> np.ndarray:
@@ -95,9 +96,7 @@ def exemplar_sequences(recs) -> np.ndarray:
     out = np.empty((len(smooth), EXEMPLAR_LEN, 3))
     for i, x in enumerate(smooth):
         pos = np.linspace(0, len(x) - 1, EXEMPLAR_LEN)
-        lo = np.minimum(pos.astype(int), len(x) - 2)
-        w = (pos - lo)[:, None]
-        out[i] = x[lo] + w * (x[lo + 1] - x[lo])  # np.interp's formula, all axes at once
+        out[i] = np.column_stack([np.interp(pos, np.arange(len(x)), x[:, k]) for k in range(3)])
     return out
 
 
