@@ -89,8 +89,10 @@ class Reader:
     #: 1520 held-out symbols), the model before the shipped one: weight 1 reads 2.2 % of the clutter as a
     #: symbol and 0.795 of the held-out symbols; 10: 1.0 % and 0.788; 20: 0.57 % and 0.778; 30: 0.43 % and
     #: 0.770. The model of 2026-12-18 (edge draws): 1: 2.2 % and 0.826; 10: 0.93 % and 0.821; 20: 0.60 % and
-    #: 0.814; 30: 0.43 % and 0.807. The shipped model (large-angle yaw edges, 2026-12-19; 12,000 clutter
+    #: 0.814; 30: 0.43 % and 0.807. The model of 2026-12-19 (large-angle yaw edges; 12,000 clutter
     #: composites, 3040 held-out symbols): 10: 1.08 % and 0.847; 15: 0.94 % and 0.844; 30: 0.68 % and 0.832.
+    #: The shipped model (edges from the outer tenth, 2026-12-21; 9000 clutter composites, 3040 held-out
+    #: symbols): 10: 1.09 % and 0.864; 20: 0.78 % and 0.858; 35: 0.61 % and 0.850.
     NONE_PRIOR = 10.0
 
     @torch.inference_mode()

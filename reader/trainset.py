@@ -28,10 +28,10 @@ FONTS = ("futural", "futural", "futuram", "rowmans", "rowmand", "timesr", "times
 TRAIN = {"yaw_deg": (-50, 50), "pitch_deg": (-20, 35), "char_px": (36, 320), "hfov_deg": (35, 95),
          "k1": (-0.3, 0.15), "noise": (0.0, 0.06), "fonts": FONTS}
 #: how the training set is drawn from TRAIN: with probability 0.6 a camera has every range (angles, field of
-#: view, size, lens) drawn from the outer 20 % at one of its ends (yaw: a large angle to either side), so that
+#: view, size, lens) drawn from the outer 10 % at one of its ends (yaw: a large angle to either side), so that
 #: the ranges' extremes meet often; uniform draws leave the corners of the box nearly empty (`random_camera`'s
-#: `edge`; validation is uniform)
-EDGE = (0.6, 0.2)
+#: `edge`; validation is uniform). The outer 20 % until 2026-12-21 (README, "The outer tenth")
+EDGE = (0.6, 0.1)
 # conditions for the benchmark: camera angles, sizes, lens and noise outside the training ranges (its fonts are
 # two of the training fonts, the single-stroke ones a drone paints: letterforms are not held out)
 HELD_OUT = {"yaw_deg": (50, 60), "pitch_deg": (35, 42), "char_px": (320, 380), "hfov_deg": (95, 110),

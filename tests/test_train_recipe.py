@@ -76,6 +76,9 @@ def test_training_cameras_meet_at_the_edges_of_the_ranges_and_validation_stays_u
     assert 0.3 < np.mean(~outer(uniform)) < 0.9
     shipped = fovs(dict(TS.TRAIN, edge=TS.EDGE), 1)  # the training draw: the edges far more often than uniform
     assert np.mean(outer(shipped)) > 0.6 > np.mean(outer(uniform))
+    # and from the outermost tenth (since 2026-12-21: held-out 0.851 -> 0.863); the outer fifth gave ~0.38 here
+    tenth = (shipped <= lo + 0.1 * (hi - lo)) | (shipped >= hi - 0.1 * (hi - lo))
+    assert np.mean(tenth) > 0.55
 
 
 def test_an_edge_camera_looks_from_far_to_one_side_never_from_the_front():
