@@ -30,8 +30,10 @@ _LEGACY_MODEL = _MODELS / "gesture.skops"
 
 
 _BUTTER = butter(3, 0.2)  # the paper's low-pass, designed once
+_ZI = lfilter_zi(*_BUTTER)[None, :, None]  # its steady-state initial conditions (65 us to compute), once too
 #: filtfilt's default odd extension at either end: 12 samples, fewer for a gesture shorter than 13
 PAD = 3 * max(map(len, _BUTTER))
+SMOOTH_CHUNK = 1024  # gestures low-passed in one pass: a few (1024, longest + 2 PAD, 3) arrays at a time
 
 
 def _accel(rec: ImuRecording | np.ndarray) -> np.ndarray:
@@ -47,8 +49,8 @@ def _smoothed_many(recs) -> list[np.ndarray]:
     once: their extended signals are stacked left-aligned and filtered along time in one pass each way. The
     filter is causal, so what lies after a gesture's end in its row never reaches its own samples."""
     accels = [_accel(r) for r in recs]
-    if len(accels) > 1024:  # bounded memory: a few (1024, longest + 24, 3) arrays at a time
-        return [x for k in range(0, len(accels), 1024) for x in _smoothed_many(accels[k:k + 1024])]
+    if len(accels) > SMOOTH_CHUNK:  # bounded memory
+        return [x for k in range(0, len(accels), SMOOTH_CHUNK) for x in _smoothed_many(accels[k:k + SMOOTH_CHUNK])]
     if not accels:
         return []
     b, a = _BUTTER
@@ -57,12 +59,11 @@ def _smoothed_many(recs) -> list[np.ndarray]:
     ext = np.zeros((len(accels), lens.max(), 3))
     for i, (x, p) in enumerate(zip(accels, pads)):  # scipy's odd extension
         ext[i, :lens[i]] = np.concatenate([2 * x[0] - x[p:0:-1], x, 2 * x[-1] - x[-2:-p - 2:-1]])
-    zi = lfilter_zi(b, a)[None, :, None]
-    fwd, _ = lfilter(b, a, ext, axis=1, zi=zi * ext[:, :1])
+    fwd, _ = lfilter(b, a, ext, axis=1, zi=_ZI * ext[:, :1])
     t = np.arange(lens.max())
     back = np.clip(lens[:, None] - 1 - t[None, :], 0, None)  # each row's own samples, last first
     rev = np.take_along_axis(fwd, back[:, :, None], axis=1)
-    out, _ = lfilter(b, a, rev, axis=1, zi=zi * rev[:, :1])
+    out, _ = lfilter(b, a, rev, axis=1, zi=_ZI * rev[:, :1])
     return [out[i, :lens[i]][::-1][p:p + len(x)] for i, (x, p) in enumerate(zip(accels, pads))]
 
 
