@@ -67,8 +67,8 @@ def test_training_cameras_meet_at_the_edges_of_the_ranges_and_validation_stays_u
 
     lo, hi = TS.TRAIN["hfov_deg"]
 
-    def outer(f):  # in the outer 20 % of the range, at either end
-        return (f <= lo + 0.2 * (hi - lo)) | (f >= hi - 0.2 * (hi - lo))
+    def outer(f, frac=0.2):  # in the outer `frac` of the range, at either end
+        return (f <= lo + frac * (hi - lo)) | (f >= hi - frac * (hi - lo))
 
     edge = fovs(dict(TS.TRAIN, edge=(1.0, 0.2)), 0)
     assert outer(edge).all() and 0.3 < np.mean(edge < (lo + hi) / 2) < 0.7  # both ends
@@ -77,8 +77,7 @@ def test_training_cameras_meet_at_the_edges_of_the_ranges_and_validation_stays_u
     shipped = fovs(dict(TS.TRAIN, edge=TS.EDGE), 1)  # the training draw: the edges far more often than uniform
     assert np.mean(outer(shipped)) > 0.6 > np.mean(outer(uniform))
     # and from the outermost tenth (since 2026-12-21: held-out 0.851 -> 0.863); the outer fifth gave ~0.38 here
-    tenth = (shipped <= lo + 0.1 * (hi - lo)) | (shipped >= hi - 0.1 * (hi - lo))
-    assert np.mean(tenth) > 0.55
+    assert np.mean(outer(shipped, 0.1)) > 0.55
 
 
 def test_an_edge_camera_looks_from_far_to_one_side_never_from_the_front():
