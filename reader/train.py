@@ -1,6 +1,7 @@
 """Train the reader CNN on the fast trail renderer; write safetensors weights and a JSON card."""
 from __future__ import annotations
 
+import ctypes
 import os
 import time
 from collections.abc import Iterable
@@ -58,6 +59,22 @@ def _augment(xb: torch.Tensor, g: torch.Generator, aug: dict | None = None) -> t
     return out.clamp(0, 1) ** gamma
 
 
+def keep_freed_memory() -> bool:
+    """Have glibc's malloc keep the memory a training step frees for the next step, instead of giving it back
+    to the kernel. A step's large buffers (a batch of 16 x 64 x 64 feature maps is 33 MB, over glibc's 32 MB
+    mmap ceiling) are otherwise mapped afresh and faulted in page by page every step: about 15,000 page faults
+    a step of 128, then none. `fit` on the same data, two threads: 0.198 -> 0.168 s a step (2026-12-21, five
+    pairs), the same weights bit for bit. Process-wide, for the rest of the process; returns False where the C
+    library is not glibc."""
+    try:
+        mallopt = ctypes.CDLL("libc.so.6").mallopt
+    except (OSError, AttributeError):
+        return False
+    m_trim_threshold, m_mmap_max = -1, -4  # malloc.h
+    # large blocks from the heap, not from mmap; a freed heap top kept up to 1 GiB
+    return bool(mallopt(m_mmap_max, 0)) and bool(mallopt(m_trim_threshold, 1 << 30))
+
+
 def accuracy(reader: Reader, X: np.ndarray, y: np.ndarray) -> float:
     """Fraction of crops read as their label."""
     return float((reader.classify(X).argmax(1) == y).mean())
@@ -82,6 +99,7 @@ def fit(parts: Iterable[dict], total: int, epochs: int, seed: int = 0, progress:
     renderers no longer need the cores. Returns the net and the mean loss of every epoch."""
     from tqdm import tqdm
 
+    keep_freed_memory()
     torch.manual_seed(seed)
     # channels-last: the CPU convolutions' own layout, about 30 % faster a step than NCHW (2026-12-19)
     net = ReaderNet(len(CLASSES)).to(memory_format=torch.channels_last)

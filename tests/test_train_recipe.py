@@ -93,3 +93,51 @@ def test_an_edge_camera_looks_from_far_to_one_side_never_from_the_front():
     uniform = np.degrees([np.arctan2(c.position[0], -c.position[1])
                           for c in (TS.random_camera(rng, TS.TRAIN)[0] for _ in range(300))])
     assert np.mean(np.abs(uniform) < 0.5 * y_max) > 0.3  # the uniform draw still looks from the front often
+
+
+_STEP_FAULTS = r"""
+import resource, sys, numpy as np, torch
+from torch import nn
+from reader import train as T
+from reader.cnn import ReaderNet, CLASSES
+torch.set_num_threads(1)
+if sys.argv[1] == "fit":  # fit() on a few crops first, as train-reader does
+    rng = np.random.default_rng(0)
+    part = {"X": rng.random((64, 64, 64), dtype=np.float32), "y": np.arange(64) % len(CLASSES)}
+    T.fit([part], 64, 1, progress=False, batch=32)
+net = ReaderNet(len(CLASSES)).to(memory_format=torch.channels_last)
+opt = torch.optim.AdamW(net.parameters(), lr=1e-3)
+sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: 1.0)
+g = torch.Generator().manual_seed(0)
+xb, yb = torch.rand(128, 1, 64, 64), torch.randint(0, len(CLASSES), (128,))
+for _ in range(8):  # the heap settles
+    T._step(net, opt, sched, nn.CrossEntropyLoss(), xb, yb, g)
+before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+for _ in range(8):
+    T._step(net, opt, sched, nn.CrossEntropyLoss(), xb, yb, g)
+print((resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before) / 8)
+"""
+
+
+def test_training_keeps_its_freed_memory_instead_of_faulting_it_in_every_step():
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    import platform
+
+    import pytest
+
+    if platform.libc_ver()[0] != "glibc":
+        pytest.skip("malloc's tuning is glibc's")
+    root = Path(__file__).resolve().parent.parent
+
+    def faults(mode):
+        out = subprocess.run([sys.executable, "-c", _STEP_FAULTS, mode], cwd=root, capture_output=True,
+                             text=True, timeout=120, check=True)
+        return float(out.stdout.split()[-1])
+
+    # a step of 128 crops maps and faults in its largest buffers afresh (8,000-21,000 pages a step measured)
+    # unless malloc keeps them (0 measured, now and then one 16 MB block: 4,096 pages over the 8 steps)
+    assert faults("plain") > 3000
+    assert faults("fit") < 1500
