@@ -62,7 +62,7 @@ def _augment(xb: torch.Tensor, g: torch.Generator, aug: dict | None = None) -> t
 def keep_freed_memory() -> bool:
     """Have glibc's malloc keep the memory a training step frees for the next step, instead of giving it back
     to the kernel. A step's large buffers (a batch of 16 x 64 x 64 feature maps is 33 MB, over glibc's 32 MB
-    mmap ceiling) are otherwise mapped afresh and faulted in page by page every step: about 15,000 page faults
+    mmap ceiling) are otherwise mapped afresh and faulted in page by page every step: 8,000-21,000 page faults
     a step of 128, then none. `fit` on the same data, two threads: 0.198 -> 0.168 s a step (2026-12-21, five
     pairs), the same weights bit for bit. Process-wide, for the rest of the process; returns False where the C
     library is not glibc."""

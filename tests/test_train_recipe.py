@@ -1,6 +1,13 @@
-"""The reader's crop augmentation does what its recipe says: squash narrows one axis, keystone widens one
-side, no jitter leaves the crop as it was."""
+"""The reader's training recipe does what it says: squash narrows one axis, keystone widens one side, no
+jitter leaves the crop as it was; training cameras meet at the edges of the ranges; training steps reuse
+their memory."""
+import platform
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
+import pytest
 import torch
 
 from reader import train as T
@@ -120,14 +127,6 @@ print((resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before) / 8)
 
 
 def test_training_keeps_its_freed_memory_instead_of_faulting_it_in_every_step():
-    import subprocess
-    import sys
-    from pathlib import Path
-
-    import platform
-
-    import pytest
-
     if platform.libc_ver()[0] != "glibc":
         pytest.skip("malloc's tuning is glibc's")
     root = Path(__file__).resolve().parent.parent
