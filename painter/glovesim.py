@@ -45,6 +45,8 @@ PACE_WANDER = 0.3
 #: (negative: the motion is cut).
 CLASP_LEAD_S = (-0.05, 0.1)
 CLASP_TAIL_S = (-0.05, 0.1)
+#: A person's letters, width over height against the font's (drawn uniformly in this range).
+ASPECT = (0.75, 1.3)
 #: How the DroneLight glove's board sits on the back of the hand: x to the wrist, y to the right, z up.
 BOARD_YAW_DEG = 180.0
 
@@ -95,7 +97,7 @@ def random_user(rng: np.random.Generator) -> GloveUser:
     # isochrony: people draw big letters faster, so durations vary much less than sizes
     return GloveUser(
         size_m=size, tempo_s=float(u(0.3, 0.9) * (size / 0.4) ** 0.25), effort_g=float(u(0.8, 2.5)),
-        slant_deg=float(rng.normal(0, 8)), aspect=float(u(0.75, 1.3)), lower_p=float(u(0, 0.3)),
+        slant_deg=float(rng.normal(0, 8)), aspect=float(u(*ASPECT)), lower_p=float(u(0, 0.3)),
         variant_p=float(u(0, 0.5)), style_seed=int(rng.integers(1 << 30)),
         plane_tilt_deg=float(rng.normal(0, 10)), pitch_deg=float(u(-50, 40)), roll_deg=float(rng.normal(0, 15)),
         yaw_deg=float(rng.normal(0, 15)),
