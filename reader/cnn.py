@@ -24,22 +24,30 @@ CLASSES = tuple(SYMBOLS) + (NONE,)
 
 
 class ReaderNet(nn.Module):
-    """Four conv stages (16-32-64-96 channels) and a small head: about 230k parameters.
+    """The 64x64 crop averaged down to 32x32, four conv stages (16-32-64-96 channels, the last three with a
+    second 3x3 convolution after their pool) and a small head: about 229k parameters.
 
-    Each stage pools before its batch norm and ReLU, so both run on a quarter of the pixels: a training step
-    takes about half the time of conv-BN-ReLU-pool (0.5 s -> 0.25 s a batch of 128 on one thread, 2026-12-19),
-    at the same accuracy (short runs: held-out 0.813 / 0.788 -> 0.814 / 0.809 for seeds 0 / 1)."""
+    Each stage pools before its batch norm and ReLU, so both run on a quarter of the pixels (2026-12-19). Half
+    the resolution makes a training step about 2.3 times as fast as the same stages on the full 64x64 crop,
+    and the extra convolutions buy back depth with it: at the same minutes of CPU (short runs, 400 composites
+    a class; README, "Half the pixels, twice the depth") held-out 0.834 / 0.845 and 0.830 / 0.841 for the
+    single-convolution stages on 64x64 (10 epochs, seeds 0 / 1) against 0.853 / 0.869 and 0.859 / 0.859 for
+    this network (24 epochs)."""
 
     def __init__(self, n_classes: int = len(CLASSES)):
         super().__init__()
 
-        def stage(cin, cout):
-            return nn.Sequential(nn.Conv2d(cin, cout, 3, padding=1, bias=False), nn.MaxPool2d(2),
-                                 nn.BatchNorm2d(cout), nn.ReLU(inplace=True))
+        def stage(cin, cout, second: bool):
+            layers = [nn.Conv2d(cin, cout, 3, padding=1, bias=False), nn.MaxPool2d(2), nn.BatchNorm2d(cout),
+                      nn.ReLU(inplace=True)]
+            if second:
+                layers += [nn.Conv2d(cout, cout, 3, padding=1, bias=False), nn.BatchNorm2d(cout), nn.ReLU(inplace=True)]
+            return nn.Sequential(*layers)
 
-        self.features = nn.Sequential(stage(1, 16), stage(16, 32), stage(32, 64), stage(64, 96))
-        self.head = nn.Sequential(nn.Flatten(), nn.Dropout(0.2), nn.Linear(96 * 4 * 4, 96), nn.ReLU(inplace=True),
-                                  nn.Linear(96, n_classes))
+        self.features = nn.Sequential(nn.AvgPool2d(2), stage(1, 16, False), stage(16, 32, True), stage(32, 64, True),
+                                      stage(64, 96, True))
+        self.head = nn.Sequential(nn.Flatten(), nn.Dropout(0.2), nn.Linear(96 * 2 * 2, 48), nn.ReLU(inplace=True),
+                                  nn.Linear(48, n_classes))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return self.head(self.features(x))

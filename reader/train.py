@@ -168,7 +168,8 @@ def train_reader(out, samples_per_class: int = 1000, epochs: int = 10, seed: int
             ex.close()
     reader = Reader(net, CLASSES, aspect_gamma=TS.CROP_ASPECT_GAMMA)
     card = {
-        "model": "ReaderNet", "input": "64x64 crop from reader.locate.crop", "classes": list(CLASSES),
+        "model": "ReaderNet", "input": "64x64 crop from reader.locate.crop (averaged to 32x32 inside the network)",
+        "classes": list(CLASSES),
         "data": {"generator": "reader.trainset.render_chunk tasks (fast trail renderer: random camera yaw, pitch, "
                               "distance, field of view and lens distortion; Hershey fonts; hand-drawn slant, "
                               "aspect, wobble; tracking wobble; missing pieces and dashes; glow, haze noise, "
