@@ -93,14 +93,12 @@ class Reader:
 
     #: the `none` class's probability is weighed this much more before the decision (then renormalised): a
     #: crop must look ten times more like a symbol than like clutter to be read as one. A lone straight
-    #: headlight streak is otherwise read as I now and then. The bench's draws (3000 clutter-only composites,
-    #: 1520 held-out symbols), the model before the shipped one: weight 1 reads 2.2 % of the clutter as a
-    #: symbol and 0.795 of the held-out symbols; 10: 1.0 % and 0.788; 20: 0.57 % and 0.778; 30: 0.43 % and
-    #: 0.770. The model of 2026-12-18 (edge draws): 1: 2.2 % and 0.826; 10: 0.93 % and 0.821; 20: 0.60 % and
-    #: 0.814; 30: 0.43 % and 0.807. The model of 2026-12-19 (large-angle yaw edges; 12,000 clutter
-    #: composites, 3040 held-out symbols): 10: 1.08 % and 0.847; 15: 0.94 % and 0.844; 30: 0.68 % and 0.832.
-    #: The shipped model (edges from the outer tenth, 2026-12-21; 9000 clutter composites, 3040 held-out
-    #: symbols): 10: 1.09 % and 0.864; 20: 0.78 % and 0.858; 35: 0.61 % and 0.850.
+    #: headlight streak is otherwise read as I now and then. Swept for every shipped model on the bench's
+    #: clutter-only composites and held-out symbols (README, "The `none` prior"). The shipped model (half the
+    #: pixels, twice the depth, half letters as `none`, 2026-12-21; 9000 clutter composites of seeds 778, 5
+    #: and 6; held-out draws 777 and 9191, 1520 each): 10 reads 0.79 % of the clutter as a symbol and 0.854 /
+    #: 0.875 of the held-out symbols; 15: 0.71 % and 0.850 / 0.873. The model before it: 10: 1.09 % and 0.862
+    #: / 0.866; 15: 0.91 % and 0.861 / 0.864; 20: 0.78 % and 0.856 / 0.861.
     NONE_PRIOR = 10.0
 
     @torch.inference_mode()

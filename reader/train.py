@@ -154,7 +154,8 @@ def train_reader(out, samples_per_class: int = 1000, epochs: int = 10, seed: int
     torch.set_num_threads(threads)
     ex = executor if executor is not None else Executor("local", 1, progress=progress)
     try:
-        specs = TS.chunk_specs(samples_per_class, seed=seed, cond=dict(TS.TRAIN, edge=TS.EDGE), true_box=True)
+        specs = TS.chunk_specs(samples_per_class, seed=seed, cond=dict(TS.TRAIN, edge=TS.EDGE), true_box=True,
+                               partial_none=TS.PARTIAL_NONE)
         total = samples_per_class * len(CLASSES)
         net, losses = fit(ex.imap(TS.render_chunk, specs, desc="render trails", failures="raise"), total, epochs,
                           seed, progress, threads_after=max(threads, os.cpu_count() or 1))
@@ -181,6 +182,10 @@ def train_reader(out, samples_per_class: int = 1000, epochs: int = 10, seed: int
                  "label_preserving": {"glow_sigma_max_of_letter_height": TS.GLOW_MAX_FRAC,
                                       "true_box_when_locate_misses": "a training letter that locate missed "
                                       "or mixed with clutter (box overlap < 0.5) is cropped at its true box"},
+                 "partial_none": {"fraction_of_none": TS.PARTIAL_NONE, "alike_below": TS.PARTIAL_ALIKE,
+                                  "what": "the first strokes of a symbol in a single-stroke font that are "
+                                          "neither a whole symbol nor one straight line "
+                                          "(reader.trainset.partial_symbols), labelled none"},
                  "crop_aspect_gamma": TS.CROP_ASPECT_GAMMA,
                  "augmentation": {"what": "per-sample crop jitter: scale, anisotropic squash of one axis (x 3 "
                                           "times in 4), shear, rotation, shift, keystone (perspective), warp "

@@ -4,13 +4,16 @@ A glyph (one of several Hershey fonts, hand-drawn-like wobble and slant, trackin
 pieces) is placed in the painting plane (x-z, metres), projected through a random camera (yaw, pitch,
 distance, field of view, lens distortion) and drawn straight into a dark composite as a glowing trail,
 with residual stars, hot pixels, noise haze, blur and distractor lights (beacon dashes, headlight
-streaks, street lights); `none` images hold the clutter only. Every image goes through the same
+streaks, street lights); `none` images hold the clutter only (in training, a quarter of them also the first
+strokes of a symbol that are no whole symbol: `partial_symbols`). Every image goes through the same
 `locate` + `crop` as a real composite, so training sees what the reader will see.
 
 `CONDITIONS` names the ranges; `HELD_OUT` are camera and noise ranges never used in training (for the
 benchmark).
 """
 from __future__ import annotations
+
+import functools
 
 import cv2
 import numpy as np
@@ -36,6 +39,17 @@ EDGE = (0.6, 0.1)
 # two of the training fonts, the single-stroke ones a drone paints: letterforms are not held out)
 HELD_OUT = {"yaw_deg": (50, 60), "pitch_deg": (35, 42), "char_px": (320, 380), "hfov_deg": (95, 110),
             "k1": (-0.38, -0.3), "noise": (0.06, 0.08), "fonts": ("futural", "rowmans")}
+#: of the training set's `none` composites, this fraction shows the first strokes of a symbol that look like no
+#: whole symbol (`partial_symbols`): what the station reads at a pen-up inside a character (`Station._peek`). A
+#: reader that never saw one read K's stem and upper arm as Y at 0.84 and raised a Y alarm before the K was
+#: finished (README, "Half a letter is not a letter")
+PARTIAL_NONE = 0.1
+#: a prefix whose ink and a whole symbol's each lie this much within 2.5 px of the other (48 px box) is that
+#: symbol (R less its leg is a P, Q's loop an O, a stem an I), not half of another one: never drawn as `none`
+PARTIAL_ALIKE = 0.8
+#: the fonts whose strokes are the strokes a drone paints, one line each (the others double their lines or add
+#: serifs, so their first strokes are often the whole letter less a serif)
+PARTIAL_FONTS = ("futural", "rowmans")
 
 
 def _uniform(rng, lo_hi, signed: bool = False, edge: float = 0.0):
@@ -70,14 +84,64 @@ def _densify(p: np.ndarray, step: float = 0.01) -> np.ndarray:
     return np.column_stack([np.interp(u, s, p[:, j]) for j in range(p.shape[1])])
 
 
+def _glyph(name: str, font: str) -> G.Glyph:
+    """`name` in `font`, or in the default font where that font has no such glyph (heart, arrow)."""
+    try:
+        return G.glyph(name, font)
+    except Exception:
+        return G.glyph(name)
+
+
 def symbol_strokes(name: str, rng, fonts=FONTS) -> list[np.ndarray]:
     """Strokes of `name` in a random font of `fonts` (unit cap height, y up)."""
-    font = fonts[int(rng.integers(len(fonts)))]
-    try:
-        g = G.glyph(name, font)
-    except Exception:
-        g = G.glyph(name)
-    return [s.copy() for s in g.strokes]
+    return [s.copy() for s in _glyph(name, fonts[int(rng.integers(len(fonts)))]).strokes]
+
+
+def _ink(strokes, isotropic: bool, n: int = 48) -> tuple[np.ndarray, np.ndarray]:
+    """The strokes drawn one pixel wide in an n x n box (the longer side 40 px, or each side stretched to it),
+    and every pixel's distance to that ink: (mask (n*n,), distance (n*n,))."""
+    pts = np.vstack(strokes)
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    span = np.maximum(hi - lo, 1e-6)
+    scale = np.full(2, 40 / span.max()) if isotropic else 40 / np.maximum(span, 0.15 * span.max())
+    img = np.zeros((n, n), np.uint8)
+    for st in strokes:
+        q = (st - (lo + hi) / 2) * scale * [1, -1] + n / 2
+        cv2.polylines(img, [np.round(q * 4).astype(np.int32).reshape(-1, 1, 2)], False, 255, 1, cv2.LINE_8, shift=2)
+    return img.ravel() > 0, cv2.distanceTransform(255 - img, cv2.DIST_L2, 3).ravel()
+
+
+@functools.lru_cache(maxsize=8)
+def partial_symbols(fonts: tuple) -> tuple[tuple[str, str, int], ...]:
+    """(symbol, font, k) for every first k strokes (k < all) of a symbol in a single-stroke font of `fonts`
+    (`PARTIAL_FONTS`) that look like no whole symbol in any of `fonts`: the lesser of the two coverages (the
+    prefix's ink within 2.5 px of the symbol's, and the symbol's within 2.5 px of the prefix's), drawn to the
+    same box keeping or stretching the aspect, is below `PARTIAL_ALIKE` for every symbol. One straight line
+    (a diagonal of an X, the bar of a T) is left out: the crop augmentation turns, shears and squashes an I
+    that far (a reader taught such lines as `none` read 18 of 80 held-out I as `none`, against 7). About 2 s,
+    once a process."""
+    fonts = tuple(sorted(set(fonts)))
+    whole = [[_ink(_glyph(sym, f).strokes, iso) for sym in G.SYMBOLS for f in fonts] for iso in (True, False)]
+    masks = [np.stack([m for m, _ in w]) for w in whole]
+    near = [np.stack([d for _, d in w]) <= 2.5 for w in whole]
+    out = []
+    for f in (f for f in fonts if f in PARTIAL_FONTS):
+        for sym in G.SYMBOLS:
+            strokes = _glyph(sym, f).strokes
+            for k in range(1, len(strokes)):
+                pts = np.vstack(strokes[:k])
+                spread = np.linalg.svd(pts - pts.mean(axis=0), compute_uv=False)
+                if spread[1] <= 0.05 * spread[0]:  # one straight line: an I or a 1 as training turns them
+                    continue
+                alike = 0.0
+                for j, iso in enumerate((True, False)):
+                    m, d = _ink(strokes[:k], iso)
+                    mine_near_theirs = near[j][:, m].mean(axis=1)
+                    theirs_near_mine = (masks[j] & (d <= 2.5)).sum(axis=1) / np.maximum(masks[j].sum(axis=1), 1)
+                    alike = max(alike, float(np.minimum(mine_near_theirs, theirs_near_mine).max()))
+                if alike < PARTIAL_ALIKE:
+                    out.append((sym, f, k))
+    return tuple(out)
 
 
 def _hand_variation(strokes, rng) -> list[np.ndarray]:
@@ -172,20 +236,22 @@ def _clutter(img: np.ndarray, rng, streaks: bool = True) -> None:
             cv2.circle(img, (int(a[0]) % w, int(a[1]) % h), int(rng.integers(2, 7)), v, -1, cv2.LINE_AA)
 
 
-def render_composite(name: str | None, rng, cond=TRAIN, with_box: bool = False):
+def render_composite(name: str | None, rng, cond=TRAIN, with_box: bool = False, first: int | None = None,
+                     font: str | None = None):
     """A float32 (H, W) long exposure (0..1) of symbol `name` (None = clutter only) seen by a random camera;
-    with `with_box`, also the trail's true [x, y, w, h] (None for clutter only).
+    with `with_box`, also the trail's true [x, y, w, h] (None for clutter only). With `first` (and `font`),
+    only the symbol's first `first` strokes in that font are painted.
 
     Only a window around the symbol is rendered (its pixel scale is the real one). A camera that sees none
     of the symbol (all of it behind the lens's valid radius) is drawn again."""
     while True:
-        out = _render_once(name, rng, cond)
+        out = _render_once(name, rng, cond, first, font)
         if out is not None:
             img, box = out
             return (img, box) if with_box else img
 
 
-def _render_once(name: str | None, rng, cond):
+def _render_once(name: str | None, rng, cond, first: int | None = None, font: str | None = None):
     """`render_composite` through one random camera: (image, box), or None if the camera saw none of it."""
     cam, char_px = random_camera(rng, cond)
     side = int(min(max(char_px * rng.uniform(1.6, 2.6), 64), 900))
@@ -193,7 +259,11 @@ def _render_once(name: str | None, rng, cond):
     side = int(side * zoom)
     img = np.full((side, side), rng.uniform(0.0, 0.08), np.float32)
     if name is not None:
-        strokes = _hand_variation(symbol_strokes(name, rng, cond["fonts"]), rng)
+        if first is None:
+            glyph = symbol_strokes(name, rng, cond["fonts"])
+        else:
+            glyph = list(_glyph(name, font).strokes[:first])
+        strokes = _hand_variation(glyph, rng)
         pieces = []
         wob = rng.uniform(0.0, 0.03)  # tracking error in metres
         for s in strokes:
@@ -232,13 +302,19 @@ def _iou(a, b) -> float:
     return inter / max(1, a[2] * a[3] + b[2] * b[3] - inter)
 
 
-def sample(label: str, rng, cond=TRAIN, true_box: bool = False, aspect_gamma: float = CROP_ASPECT_GAMMA
-           ) -> np.ndarray:
+def sample(label: str, rng, cond=TRAIN, true_box: bool = False, aspect_gamma: float = CROP_ASPECT_GAMMA,
+           partial_none: float = 0.0) -> np.ndarray:
     """One CNN input (64x64) for `label`, through the real locate + crop.
 
     With `true_box` (training), a symbol that locate missed or mixed up with clutter (box overlap < 0.5)
-    is cropped at its true box instead: the label then matches what the crop shows."""
-    img, box = render_composite(None if label == NONE else label, rng, cond, with_box=True)
+    is cropped at its true box instead: the label then matches what the crop shows. With `partial_none`
+    (training), that fraction of `none` samples paint the first strokes of a symbol (`partial_symbols`)."""
+    if label == NONE and partial_none > 0 and rng.random() < partial_none:
+        opts = partial_symbols(tuple(cond["fonts"]))
+        name, font, first = opts[int(rng.integers(len(opts)))]
+        img, box = render_composite(name, rng, cond, with_box=True, first=first, font=font)
+    else:
+        img, box = render_composite(None if label == NONE else label, rng, cond, with_box=True)
     u8 = (img * 255).astype(np.uint8)
     bbox = L.locate(u8)
     s = u8.shape[0]
@@ -269,19 +345,20 @@ def render_chunk(spec: dict) -> dict:
     y = (np.arange(start, start + n) % len(classes)).astype(np.int64)
     for j in range(n):
         X[j] = sample(classes[y[j]], rng, cond, true_box=bool(spec.get("true_box", False)),
-                      aspect_gamma=float(spec.get("aspect_gamma", CROP_ASPECT_GAMMA)))
+                      aspect_gamma=float(spec.get("aspect_gamma", CROP_ASPECT_GAMMA)),
+                      partial_none=float(spec.get("partial_none", 0.0)))
     return {"index": spec["index"], "start": start, "X": X, "y": y}
 
 
 def chunk_specs(n_per_class: int, seed: int = 0, classes=CLASSES, cond=TRAIN,
                 per_class: int = CHUNK_PER_CLASS, true_box: bool = False,
-                aspect_gamma: float = CROP_ASPECT_GAMMA) -> list[dict]:
+                aspect_gamma: float = CROP_ASPECT_GAMMA, partial_none: float = 0.0) -> list[dict]:
     """The rendering tasks of a dataset of `n_per_class` samples of every class, in order."""
     from painter.executor import chunks
 
     return chunks(n_per_class * len(classes), per_class * len(classes), seed,
                   classes=list(classes), cond={k: tuple(v) for k, v in cond.items()}, true_box=true_box,
-                  aspect_gamma=float(aspect_gamma))
+                  aspect_gamma=float(aspect_gamma), partial_none=float(partial_none))
 
 
 def make_dataset(n_per_class: int, seed: int = 0, classes=CLASSES, progress: bool = False, cond=TRAIN,

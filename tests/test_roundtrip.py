@@ -191,6 +191,20 @@ def test_a_far_stroke_that_starts_slowly_is_not_taken_for_a_light_lit_up_moving(
     assert out["gesture"] == symbol and out["read"] == symbol, out
 
 
+@pytest.mark.parametrize("index", [10, 48])
+def test_half_a_k_read_at_a_pen_up_raises_no_y_alarm(index):
+    """Trials 10 and 48 of seed 0 (default conditions) paint a K. At the pen-up before its last stroke the
+    station reads the character so far, K's stem and upper arm, and alarms at once if it matches a rule with
+    confidence 0.8 (`Station._peek`). A reader never shown half a letter read it as Y at 0.84 and raised a Y
+    alarm 2.2 s before the K was finished; one trained with first strokes as `none`
+    (`reader.trainset.PARTIAL_NONE`) raises none, and still reads the whole K."""
+    from reader.roundtrip import run_trial
+
+    cond = json.loads((Path(__file__).parent.parent / "datasets/conditions/default.json").read_text())
+    out = run_trial({"index": index, "seed": 0, "symbol": "K", "keep_images": False, "conditions": cond})
+    assert out["gesture"] == "K" and out["read"] == "K" and out["alarm_rule"] is None, out
+
+
 def test_a_gestures_folder_with_a_file_not_named_for_its_letter_is_refused_before_any_trial(tmp_path):
     """Its label comes from the name: such a file once ran every trial and then failed in the summary."""
     real = Path(__file__).parent.parent.parent / "shared/data/dronelight-glove/recordings"

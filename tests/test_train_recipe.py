@@ -140,3 +140,40 @@ def test_training_keeps_its_freed_memory_instead_of_faulting_it_in_every_step():
     # unless malloc keeps them (0 measured, now and then one 16 MB block: 4,096 pages over the 8 steps)
     assert faults("plain") > 3000
     assert faults("fit") < 1500
+
+
+def test_half_a_letter_is_none_only_where_it_is_no_whole_symbol():
+    """The first strokes a drone paints of a letter (single-stroke fonts) are `none` training samples, unless
+    they already are a symbol or are one straight line: K's stem and upper arm are half a letter; R's first stroke (stem and bowl: a
+    P), Q's loop (an O) and a slashed zero less its slash (an O) are whole symbols and never drawn as `none`."""
+    from painter import glyphs as G
+    from reader import trainset as TS
+
+    parts = TS.partial_symbols(tuple(TS.TRAIN["fonts"]))
+    assert ("K", "futural", 2) in parts and ("K", "rowmans", 2) in parts
+    assert {f for _, f, _ in parts} == set(TS.PARTIAL_FONTS)  # serif and double-line fonts give none
+    # one straight line (X's first diagonal, T's bar) is an I or a 1 as the crop augmentation turns them
+    assert ("X", "futural", 1) not in parts and ("T", "futural", 1) not in parts
+    for sym, font, k in (("R", "futural", 1), ("Q", "futural", 1), ("0", "futural", 1)):
+        assert k < len(G.glyph(sym, font).strokes) and (sym, font, k) not in parts
+    assert all(k < len(G.glyph(s, f).strokes) for s, f, k in parts)  # never the whole symbol
+
+
+def test_a_partial_symbol_paints_only_its_first_strokes():
+    """K's first stroke in futural (its upper arm) is one straight line of light; the whole K is not."""
+    from reader import trainset as TS
+
+    cond = dict(TS.TRAIN, fonts=("futural",))
+
+    def flatness(img, box):  # the lesser spread of the light in the box (above its haze) over the greater one
+        x, y, w, h = box
+        sub = img[y:y + h, x:x + w]
+        ys, xs = np.mgrid[:h, :w]
+        wt = (np.clip(sub - np.median(sub), 0, None) ** 2).ravel()
+        ev = np.linalg.eigvalsh(np.cov(np.vstack([xs.ravel(), ys.ravel()]).astype(float), aweights=wt))
+        return ev[0] / ev[1]
+
+    for i in range(8):
+        first = TS.render_composite("K", np.random.default_rng(i), cond, with_box=True, first=1, font="futural")
+        whole = TS.render_composite("K", np.random.default_rng(i), cond, with_box=True)
+        assert first[1] is not None and flatness(*first) < 0.1 < 0.2 < flatness(*whole)
