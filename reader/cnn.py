@@ -96,9 +96,9 @@ class Reader:
     #: headlight streak is otherwise read as I now and then. Swept for every shipped model on the bench's
     #: clutter-only composites and held-out symbols (README, "The `none` prior"). The shipped model (half the
     #: pixels, twice the depth, half letters as `none`, 2026-12-21; 9000 clutter composites of seeds 778, 5
-    #: and 6; held-out draws 777 and 9191, 1520 each): 10 reads 0.79 % of the clutter as a symbol and 0.854 /
-    #: 0.875 of the held-out symbols; 15: 0.71 % and 0.850 / 0.873. The model before it: 10: 1.09 % and 0.862
-    #: / 0.866; 15: 0.91 % and 0.861 / 0.864; 20: 0.78 % and 0.856 / 0.861.
+    #: and 6; held-out draws 777 and 9191, 1520 each): 10 reads 1.24 % of the clutter as a symbol and 0.853 /
+    #: 0.886 of the held-out symbols; 15: 1.09 % and 0.851 / 0.884; 20: 0.88 % and 0.848 / 0.882. The model
+    #: before it: 10: 1.09 % and 0.862 / 0.866; 15: 0.91 % and 0.861 / 0.864; 20: 0.78 % and 0.856 / 0.861.
     NONE_PRIOR = 10.0
 
     @torch.inference_mode()

@@ -144,8 +144,9 @@ def test_training_keeps_its_freed_memory_instead_of_faulting_it_in_every_step():
 
 def test_half_a_letter_is_none_only_where_it_is_no_whole_symbol():
     """The first strokes a drone paints of a letter (single-stroke fonts) are `none` training samples, unless
-    they already are a symbol or are one straight line: K's stem and upper arm are half a letter; R's first stroke (stem and bowl: a
-    P), Q's loop (an O) and a slashed zero less its slash (an O) are whole symbols and never drawn as `none`."""
+    they already are a symbol or are one straight line: K's upper arm and stem are half a letter; R's first
+    stroke (stem and bowl: a P), Q's loop (an O) and a slashed zero less its slash (an O) are whole symbols
+    and never drawn as `none`."""
     from painter import glyphs as G
     from reader import trainset as TS
 
