@@ -4,9 +4,9 @@ A glyph (one of several Hershey fonts, hand-drawn-like wobble and slant, trackin
 pieces) is placed in the painting plane (x-z, metres), projected through a random camera (yaw, pitch,
 distance, field of view, lens distortion) and drawn straight into a dark composite as a glowing trail,
 with residual stars, hot pixels, noise haze, blur and distractor lights (beacon dashes, headlight
-streaks, street lights); `none` images hold the clutter only (in training, a quarter of them also the first
-strokes of a symbol that are no whole symbol: `partial_symbols`). Every image goes through the same
-`locate` + `crop` as a real composite, so training sees what the reader will see.
+streaks, street lights); `none` images hold the clutter only (in training, a tenth of them also the first
+strokes of a symbol that are neither a whole symbol nor one straight line: `partial_symbols`). Every image
+goes through the same `locate` + `crop` as a real composite, so training sees what the reader will see.
 
 `CONDITIONS` names the ranges; `HELD_OUT` are camera and noise ranges never used in training (for the
 benchmark).

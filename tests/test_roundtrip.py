@@ -194,7 +194,7 @@ def test_a_far_stroke_that_starts_slowly_is_not_taken_for_a_light_lit_up_moving(
 @pytest.mark.parametrize("index", [10, 48])
 def test_half_a_k_read_at_a_pen_up_raises_no_y_alarm(index):
     """Trials 10 and 48 of seed 0 (default conditions) paint a K. At the pen-up before its last stroke the
-    station reads the character so far, K's stem and upper arm, and alarms at once if it matches a rule with
+    station reads the character so far, K's upper arm and stem, and alarms at once if it matches a rule with
     confidence 0.8 (`Station._peek`). A reader never shown half a letter read it as Y at 0.84 and raised a Y
     alarm 2.2 s before the K was finished; one trained with first strokes as `none`
     (`reader.trainset.PARTIAL_NONE`) raises none, and still reads the whole K."""
