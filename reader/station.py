@@ -357,12 +357,16 @@ class Track:
         return v_first < v_later / 3
 
 
+#: a pen-up inside a character may look like the end of it: an alarm raised at a peek needs this confidence
+PEEK_CONFIDENCE = 0.8
+
+
 class Station:
     """Feed it (time, frame) pairs; it calls each sink's `emit(alarm)` as alarms are raised."""
 
     def __init__(self, reader: Reader, *, station: str = "station-1", source: str = "", sinks=(),
                  evidence_dir=None, char_gap_s: float = 1.6, message_gap_s: float = 4.0, peek_s: float = 0.5,
-                 min_confidence: float = 0.5, peek_confidence: float = 0.8, threshold: int | None = None,
+                 min_confidence: float = 0.5, peek_confidence: float = PEEK_CONFIDENCE, threshold: int | None = None,
                  min_on_s: float = 0.2, lone_on_s: float = 0.5, mover_s: float = 2.5, fixed_s: float = 1.5,
                  log=None):
         self.reader, self.station, self.source = reader, station, source

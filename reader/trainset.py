@@ -9,7 +9,8 @@ strokes of a symbol that are neither a whole symbol nor one straight line: `part
 goes through the same `locate` + `crop` as a real composite, so training sees what the reader will see.
 
 `CONDITIONS` names the ranges; `HELD_OUT` are camera and noise ranges never used in training (for the
-benchmark).
+benchmark). A conditions dict may also say `"distractors": False`: stars and noise only, no lights (what the
+station's composite of one character holds, built from the painting light's own tracks).
 """
 from __future__ import annotations
 
@@ -284,7 +285,7 @@ def _render_once(name: str | None, rng, cond, first: int | None = None, font: st
         img = np.maximum(img, _draw_trail(img.shape, pieces, rng, char_px * zoom, zoom))
     else:
         box = None
-    _clutter(img, rng)
+    _clutter(img, rng, streaks=cond.get("distractors", True))
     noise = _uniform(rng, cond["noise"])
     haze = np.abs(rng.standard_normal(img.shape, dtype=np.float32)) * np.float32(noise)
     if rng.random() < 0.5:

@@ -178,3 +178,19 @@ def test_a_partial_symbol_paints_only_its_first_strokes():
         first = TS.render_composite("K", np.random.default_rng(i), cond, with_box=True, first=1, font="futural")
         whole = TS.render_composite("K", np.random.default_rng(i), cond, with_box=True)
         assert first[1] is not None and flatness(*first) < 0.1 < 0.2 < flatness(*whole)
+
+
+def test_a_render_without_distractors_holds_no_lights_but_the_symbol():
+    """`"distractors": False` in the conditions leaves out the beacons, headlights and street lights (stars and
+    noise stay): what the station's composite of one character holds, for `tools/bench_reader.py`'s pen-up
+    peeks. Clutter-only composites of the same seeds: `locate` finds light in far fewer of them."""
+    from reader import locate as L
+    from reader import trainset as TS
+
+    def found(distractors):
+        rng = np.random.default_rng(0)
+        return sum(L.locate((TS.render_composite(None, rng, dict(TS.TRAIN, distractors=distractors)) * 255)
+                            .astype(np.uint8)) is not None for _ in range(100))
+
+    with_lights, without = found(True), found(False)
+    assert with_lights >= 15 and without <= 5

@@ -12,6 +12,11 @@
    cameras and their render options are drawn by `reader.render.random_conditions`
 5. station speed on a 1280x720 30 fps video (decode + station) as a multiple of real time  target >= 3x
 6. time from the last stroke to the SOS alarm, in video seconds                         target <= 1 s
+7. the station's peek at a pen-up inside a character (`Station._peek`): every first strokes of every symbol
+   as the drone paints them (the planner's font and stroke order) read as an ICAO sign at the peek
+   confidence (a wrong alarm before the letter is finished), beside the whole signs read so (the peek that
+   brings the alarm 0.5 s after the last stroke); fast renders in the training ranges, without the
+   distractor lights that the station's tracking keeps out of a character
 """
 from __future__ import annotations
 
@@ -29,14 +34,15 @@ sys.path.insert(0, str(ROOT))
 
 from painter.drones.sim import SimDrone  # noqa: E402
 from painter.fileio import atomic_write_text  # noqa: E402
-from painter.glyphs import SYMBOLS  # noqa: E402
+from painter import glyphs as G  # noqa: E402
+from painter.glyphs import ICAO_SIGNS, SYMBOLS  # noqa: E402
 from painter.plan import plan_text  # noqa: E402
 from reader import trainset as TS  # noqa: E402
 from reader.camera import Camera  # noqa: E402
 from reader.cnn import CLASSES, NONE, Reader, default_reader  # noqa: E402
 from reader.composite import video_frames  # noqa: E402
 from reader.render import random_conditions, render_frames, write_video  # noqa: E402
-from reader.station import Station  # noqa: E402
+from reader.station import PEEK_CONFIDENCE, Station  # noqa: E402
 
 # cameras for the video validation: none of them is the training distribution's centre
 VIDEO_CAMERAS = {
@@ -65,6 +71,36 @@ def none_false_positives(reader: Reader, n: int, seed: int = 778) -> dict:
         img = (TS.render_composite(None, rng, TS.HELD_OUT) * 255).astype(np.uint8)
         fp += reader.read(img).symbol != NONE
     return {"false_positive_rate": fp / n, "n": n}
+
+
+def pen_up_peeks(reader: Reader, n: int, seed: int = 780, confidence: float = PEEK_CONFIDENCE) -> dict:
+    """What the station's peek sees at a pen-up: `n` renders of the first k strokes of every symbol (k short of
+    all, in the order the drone paints them), read as an ICAO sign at `confidence` or more (each a wrong alarm
+    raised before the letter is finished); and `n` renders of each whole sign, read as itself at that
+    confidence (a sign read less surely alarms only at the character's end, 1.6 s after its last stroke).
+    Without distractor lights: the station reads a character from its painting light's tracks alone."""
+    rng = np.random.default_rng(seed)
+    cond = dict(TS.TRAIN, fonts=(G.DEFAULT_FONT,), distractors=False)
+    prefixes = [(s, k) for s in SYMBOLS for k in range(1, len(G.glyph(s).strokes))]
+    wrong = {}  # "K[:2] as Y" (K's first 2 strokes read as Y) -> how many renders
+    for s, k in prefixes:
+        for _ in range(n):
+            img = (TS.render_composite(s, rng, cond, first=k, font=G.DEFAULT_FONT) * 255).astype(np.uint8)
+            r = reader.read(img)
+            if r.symbol in ICAO_SIGNS and r.confidence >= confidence:
+                key = f"{s}[:{k}] as {r.symbol}"
+                wrong[key] = wrong.get(key, 0) + 1
+    sure = {}
+    for s in ICAO_SIGNS:
+        hits = 0
+        for _ in range(n):
+            r = reader.read((TS.render_composite(s, rng, cond) * 255).astype(np.uint8))
+            hits += r.symbol == s and r.confidence >= confidence
+        sure[s] = hits / n
+    return {"half_letters_as_sign_rate": sum(wrong.values()) / (n * len(prefixes)),
+            "half_letters_n": n * len(prefixes), "half_letters_as_sign": wrong,
+            "signs_sure_rate": float(np.mean(list(sure.values()))), "signs_sure": sure,
+            "signs_n": n * len(ICAO_SIGNS), "confidence": confidence}
 
 
 def ms_per_crop(reader: Reader) -> dict:
@@ -167,6 +203,11 @@ def main(argv=None) -> int:
     res["none"] = none_false_positives(reader, 100 if args.quick else 3000)
     print(f"none false positives: {res['none']['false_positive_rate'] * 100:.2f} % (n={res['none']['n']}, "
           "target <= 0.5 %)", flush=True)
+    res["peek"] = pen_up_peeks(reader, 4 if args.quick else 100)
+    pk = res["peek"]
+    print(f"pen-up peeks: half letters read as an ICAO sign at >= {pk['confidence']}: "
+          f"{pk['half_letters_as_sign_rate'] * 100:.2f} % (n={pk['half_letters_n']}) {pk['half_letters_as_sign']}; "
+          f"whole signs read so: {pk['signs_sure_rate']:.3f} (n={pk['signs_n']}) {pk['signs_sure']}", flush=True)
     res["speed"] = ms_per_crop(reader)
     print(f"CNN: {res['speed']['batch256_ms_per_crop']:.3f} ms per crop in a batch of 256, "
           f"{res['speed']['single_ms_per_crop']:.2f} ms for a single crop (target <= 2 ms)", flush=True)
@@ -203,7 +244,10 @@ def main(argv=None) -> int:
                        "one_held_out_axis_at_a_time": res["one_axis"],
                        "none_false_positive_rate": round(res["none"]["false_positive_rate"], 4),
                        "none_n": res["none"]["n"],
-                       "ms_per_crop_batch256": round(res["speed"]["batch256_ms_per_crop"], 3)}
+                       "ms_per_crop_batch256": round(res["speed"]["batch256_ms_per_crop"], 3),
+                       "pen_up_half_letters_as_sign_rate": round(res["peek"]["half_letters_as_sign_rate"], 4),
+                       "pen_up_half_letters_n": res["peek"]["half_letters_n"],
+                       "pen_up_signs_sure_rate": round(res["peek"]["signs_sure_rate"], 4)}
         if "video" in res:
             sc["bench"]["video_validation_accuracy"] = round(res["video"]["accuracy"], 4)
             sc["bench"]["video_validation"] = {k: {"accuracy": round(v["accuracy"], 4), "n": v["n"],
