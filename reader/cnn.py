@@ -29,10 +29,10 @@ class ReaderNet(nn.Module):
 
     Each stage pools before its batch norm and ReLU, so both run on a quarter of the pixels (2026-12-19). Half
     the resolution makes a training step about 2.3 times as fast as the same stages on the full 64x64 crop,
-    and the extra convolutions buy back depth with it: at the same minutes of CPU (short runs, 400 composites
-    a class; README, "Half the pixels, twice the depth") held-out 0.834 / 0.845 and 0.830 / 0.841 for the
-    single-convolution stages on 64x64 (10 epochs, seeds 0 / 1) against 0.853 / 0.869 and 0.859 / 0.859 for
-    this network (24 epochs)."""
+    and the extra convolutions buy back depth with it: at the same minutes of CPU (short runs, 400
+    composites a class; docs/notes/reader.md, "Half the pixels, twice the depth") held-out 0.834 / 0.845
+    and 0.830 / 0.841 for the single-convolution stages on 64x64 (10 epochs, seeds 0 / 1) against 0.853 /
+    0.869 and 0.859 / 0.859 for this network (24 epochs)."""
 
     def __init__(self, n_classes: int = len(CLASSES)):
         super().__init__()

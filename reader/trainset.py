@@ -34,7 +34,7 @@ TRAIN = {"yaw_deg": (-50, 50), "pitch_deg": (-20, 35), "char_px": (36, 320), "hf
 #: how the training set is drawn from TRAIN: with probability 0.6 a camera has every range (angles, field of
 #: view, size, lens) drawn from the outer 10 % at one of its ends (yaw: a large angle to either side), so that
 #: the ranges' extremes meet often; uniform draws leave the corners of the box nearly empty (`random_camera`'s
-#: `edge`; validation is uniform). The outer 20 % until 2026-12-21 (README, "The outer tenth")
+#: `edge`; validation is uniform). The outer 20 % until 2026-12-21 (docs/notes/reader.md, "The outer tenth")
 EDGE = (0.6, 0.1)
 # conditions for the benchmark: camera angles, sizes, lens and noise outside the training ranges (its fonts are
 # two of the training fonts, the single-stroke ones a drone paints: letterforms are not held out)
@@ -43,7 +43,7 @@ HELD_OUT = {"yaw_deg": (50, 60), "pitch_deg": (35, 42), "char_px": (320, 380), "
 #: of the training set's `none` composites, this fraction shows the first strokes of a symbol that look like no
 #: whole symbol (`partial_symbols`): what the station reads at a pen-up inside a character (`Station._peek`). A
 #: reader that never saw one read K's stem and upper arm as Y at 0.84 and raised a Y alarm before the K was
-#: finished (README, "Half a letter is not a letter")
+#: finished (docs/notes/reader.md, "Half a letter is not a letter")
 PARTIAL_NONE = 0.1
 #: a prefix whose ink and a whole symbol's each lie this much within 2.5 px of the other (48 px box) is that
 #: symbol (R less its leg is a P, Q's loop an O, a stem an I), not half of another one: never drawn as `none`
