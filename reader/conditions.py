@@ -15,7 +15,7 @@ from painter.fileio import read_json
 from .camera import Camera
 from .render import SCENES
 
-_RANGES = ("distance_m", "yaw_deg", "pitch_deg", "roll_deg", "hfov_deg", "fps", "noise", "wind_mps",
+_RANGES = ("distance_m", "yaw_deg", "pitch_deg", "roll_deg", "shake_px", "hfov_deg", "fps", "noise", "wind_mps",
            "distractors", "letter_height_m")
 
 
@@ -25,6 +25,7 @@ class Conditions:
     yaw_deg: tuple = (-20.0, 20.0)      # camera off the plane's normal, sideways
     pitch_deg: tuple = (-5.0, 15.0)     # camera below (positive: looking up) the letter's centre
     roll_deg: tuple = (0.0, 0.0)        # camera not set level: turned about its optical axis, clockwise
+    shake_px: tuple = (0.0, 0.0)        # camera shake: rms sway of the view per axis, pixels (mast in gusts, hand)
     hfov_deg: tuple = (50.0, 70.0)
     fps: tuple = (25.0, 30.0)
     noise: tuple = (2.0, 4.0)           # read-noise standard deviation, in 8-bit levels
@@ -56,8 +57,10 @@ class Conditions:
                     raise InputError(f"{source}: {k} must be a finite range with low <= high")
                 if k in ("distance_m", "hfov_deg", "fps", "letter_height_m") and lo <= 0:
                     raise InputError(f"{source}: {k} must be positive")
-                if k in ("noise", "wind_mps", "distractors") and lo < 0:
+                if k in ("noise", "wind_mps", "distractors", "shake_px") and lo < 0:
                     raise InputError(f"{source}: {k} must be >= 0")
+                if k == "shake_px" and hi > 200:
+                    raise InputError(f"{source}: shake_px must be at most 200")
                 if k == "roll_deg" and not -180 <= lo <= hi <= 180:
                     raise InputError(f"{source}: roll_deg must be within -180..180")
                 kw[k] = (lo, hi)
@@ -99,10 +102,12 @@ class Conditions:
         hfov = u("hfov_deg")
         # (drawn only when asked for: the trials of a seed stay those of conditions without it)
         roll = u("roll_deg") if self.roll_deg != (0.0, 0.0) else 0.0
+        shake = u("shake_px") if self.shake_px != (0.0, 0.0) else 0.0
         cam = Camera(width=self.width, height=self.height, hfov_deg=hfov, position=tuple(pos),
                      look_at=tuple(target), fps=fps, shutter_s=1 / fps, roll_deg=roll)
         lo, hi = self.distractors
         return {"camera": cam, "noise": u("noise"), "wind_mps": u("wind_mps"),
                 "distractors": int(rng.integers(int(lo), int(hi) + 1)),
                 "letter_height_m": u("letter_height_m"),
-                "scene": self.scene[int(rng.integers(len(self.scene)))], "station_threshold": self.station_threshold}
+                "scene": self.scene[int(rng.integers(len(self.scene)))], "station_threshold": self.station_threshold,
+                "shake_px": shake}

@@ -120,8 +120,10 @@ def _codec(img: np.ndarray, quality: int | None) -> np.ndarray:
     return cv2.imdecode(buf, cv2.IMREAD_COLOR) if ok else img
 
 
-def _background_bank(cam: Camera, sky: np.ndarray, sensor: Sensor, rng, n: int, quality) -> list[np.ndarray]:
-    """`n` noisy, compressed still frames of the scene; each video frame starts as a copy of one.
+def _background_bank(cam: Camera, sky: np.ndarray, sensor: Sensor, rng, n: int, quality,
+                     hot: bool = True) -> list[np.ndarray]:
+    """`n` noisy, compressed still frames of the scene; each video frame starts as a copy of one (without the
+    sensor's hot pixels when `hot` is False: a shaking camera's scene moves, its hot pixels stay).
 
     One tall field of normal noise is drawn; frame k takes the rows from 37 k on, so every pixel gets an
     independent value in each frame for the price of one draw.
@@ -132,7 +134,8 @@ def _background_bank(cam: Camera, sky: np.ndarray, sensor: Sensor, rng, n: int, 
     bank = []
     for k in range(n):
         f = cv2.add(mean, cv2.multiply(sd, z[37 * k:37 * k + h]))
-        f[sensor.hot] += sensor.hot_level[:, None]
+        if hot:
+            f[sensor.hot] += sensor.hot_level[:, None]
         bank.append(_codec(cv2.convertScaleAbs(cv2.max(f, 0.0)), quality))  # rounds and saturates at 255
     return bank
 
@@ -248,32 +251,51 @@ def _led_energy(dist_m: np.ndarray, led: float) -> np.ndarray:
 
 # --- the video -------------------------------------------------------------------------------------------
 
+def camera_shake(n: int, fps: float, rms_px: float, rng: np.random.Generator, sway_hz: float = 1.0) -> np.ndarray:
+    """(n, 2) pixel offsets of the view over n frames: a camera on a mast or tripod swaying in gusts, or held by
+    hand. Each axis is a stationary Gauss-Markov sway (an AR(1) process, its power mostly below `sway_hz`)
+    of rms `rms_px`, plus a frame-to-frame jitter of a fifth of that (the mount's vibration)."""
+    from scipy.signal import lfilter
+
+    a = float(np.exp(-2 * np.pi * sway_hz / fps))
+    e = rng.standard_normal((2, n))
+    sway = lfilter([np.sqrt(1 - a * a)], [1, -a], e, axis=1, zi=a * rng.standard_normal((2, 1)))[0]
+    jitter = rng.standard_normal((2, n)) * 0.2
+    return ((sway + jitter) * (rms_px / np.sqrt(1.04))).T
+
+
 def render_frames(log: FlightLog, cam: Camera | None = None, *, scene: str = "night", distractors: int = 0,
                   seed: int = 0, noise: float = 2.5, gain: float = 1.0, shot: float = 0.4,
                   hot_pixels: float = 40.0, led: float = 900.0, moon: bool | None = None, stars: float = 1.0,
                   distractor_kinds=DISTRACTOR_KINDS, codec_quality: int | None = 85, bank: int = 6,
-                  start_s: float | None = None, end_s: float | None = None):
+                  start_s: float | None = None, end_s: float | None = None, shake_px: float = 0.0):
     """Yield the video frames of `log` as seen by `cam` (HxWx3 uint8 BGR, a new array each frame).
 
     noise: read noise (8-bit units at gain 1); gain: sensor gain (brightens signal and noise); shot: shot
     noise scale; hot_pixels: per megapixel; led: the LED's signal at 6 m standing still through a 1/30 s
     exposure (255 = saturated); moon: moon glow (None = the scene's default); stars: star density factor;
     codec_quality: JPEG-like compression of every frame (None = none; a video file adds its own);
-    distractor_kinds: which distractors to cycle through; bank: how many background frames to draw.
+    distractor_kinds: which distractors to cycle through; bank: how many background frames to draw;
+    shake_px: camera shake, the rms sway of the view in pixels along each axis (`camera_shake`).
     Frame i shows the exposure that ends at start_s + i / fps.
     """
     cam = cam or Camera()
     if scene not in SCENES:
         raise InputError(f"scene must be one of {', '.join(SCENES)}, got {scene!r}")
-    if distractors < 0 or noise < 0 or gain <= 0 or shot < 0 or bank < 1:
-        raise InputError("render needs distractors >= 0, noise >= 0, gain > 0, shot >= 0, bank >= 1")
+    if distractors < 0 or noise < 0 or gain <= 0 or shot < 0 or bank < 1 or not 0 <= shake_px <= 200:
+        raise InputError("render needs distractors >= 0, noise >= 0, gain > 0, shot >= 0, bank >= 1, "
+                         "shake 0..200 px")
     rng = np.random.default_rng(seed)
     sensor = Sensor(cam, rng, gain=gain, read=noise, shot=shot, hot_pixels=hot_pixels)
-    frames_bank = _background_bank(cam, _sky(cam, scene, rng, moon, stars), sensor, rng, bank, codec_quality)
+    frames_bank = _background_bank(cam, _sky(cam, scene, rng, moon, stars), sensor, rng, bank, codec_quality,
+                                   hot=shake_px == 0)
     dis = make_distractors(distractors, cam, rng, distractor_kinds)
     t0 = float(log.t[0]) if start_s is None else float(start_s)
     t1 = float(log.t[-1]) if end_s is None else float(end_s)
     n = max(int(np.floor((t1 - t0) * cam.fps + 1e-9)) + 1, 0)
+    # (its own random stream: a video without shake is the same, bit for bit, as before shake existed)
+    sway = camera_shake(n, cam.fps, shake_px, np.random.default_rng([seed, 0x5AC])) if shake_px > 0 else None
+    hot_u8 = np.clip(sensor.hot_level, 0, 255).astype(np.uint8)[:, None]
     shutter = min(cam.shutter_s, 1.0 / cam.fps)
     uv_all, valid = cam.project(log.xyz)
     energy = _led_energy(cam.distance_to(log.xyz), led)
@@ -286,6 +308,12 @@ def render_frames(log: FlightLog, cam: Camera | None = None, *, scene: str = "ni
         k = k + (k >= last) if bank > 1 else 0  # never the same background twice in a row
         last = k
         frame = frames_bank[k].copy()
+        off = np.zeros(2)
+        if sway is not None:  # the whole view moves; the sensor's hot pixels do not
+            off = sway[i]
+            frame = cv2.warpAffine(frame, np.float32([[1, 0, off[0]], [0, 1, off[1]]]), (cam.width, cam.height),
+                                   flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+            frame[sensor.hot] = np.maximum(frame[sensor.hot], hot_u8)
         a, b = np.searchsorted(log.t, t - shutter), np.searchsorted(log.t, t, side="right")
         if a < len(log.t) and b > 0 and lit_all[max(a - 1, 0):b + 1].any():
             sub = int(np.clip(np.ceil(px_speed[max(a - 1, 0):b + 1].max() * shutter), 2, 96))
@@ -293,7 +321,7 @@ def render_frames(log: FlightLog, cam: Camera | None = None, *, scene: str = "ni
             idx = np.clip(np.searchsorted(log.t, ts), 0, len(log.t) - 1)
             on = log.led_on[idx] & valid[idx] & (ts >= log.t[0]) & (ts <= log.t[-1])
             if on.any():
-                uv = np.column_stack([np.interp(ts, log.t, uv_all[:, 0]), np.interp(ts, log.t, uv_all[:, 1])])
+                uv = np.column_stack([np.interp(ts, log.t, uv_all[:, 0]), np.interp(ts, log.t, uv_all[:, 1])]) + off
                 rgb = log.rgb[idx][on].mean(axis=0)
                 e = float(energy[idx][on].mean()) * on.mean() * shutter * 30.0
                 _splat(frame, [uv[on]], rgb[::-1], e, sensor, rng, codec_quality)
@@ -301,7 +329,7 @@ def render_frames(log: FlightLog, cam: Camera | None = None, *, scene: str = "ni
             lev = d.level(t, rng)
             if lev > 0:
                 ts = np.linspace(t - shutter, t, 4)
-                pos = d.positions(ts)
+                pos = d.positions(ts) + off
                 dxs = (-0.012 * cam.width, 0.012 * cam.width) if d.kind == "headlights" else (0.0,)
                 _splat(frame, [pos + [dx, 0] for dx in dxs], np.asarray(d.bgr), d.energy * lev, sensor, rng,
                        codec_quality, glow=0.5, halo_px=d.halo_px, core_px=d.core_px)

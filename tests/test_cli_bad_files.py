@@ -283,3 +283,11 @@ def test_paint_that_cannot_reach_its_drone_leaves_no_log_folder(tmp_path, capsys
     msg = _one_line_exit_2(capsys, ["paint", "--glove", f"replay:{real}", "--backend", "crazyflie", "--uri",
                                     f"udp://127.0.0.1:{udp_port}", "--log-dir", str(logs), "--max-gestures", "1"])
     assert "cannot connect" in msg and not logs.exists()
+
+
+@pytest.mark.parametrize("shake", ["-1", "nan", "500"])
+def test_a_bad_camera_shake_writes_no_video(plan_and_log, capsys, shake):
+    plan, log = plan_and_log
+    out = log.parent / "v.mp4"
+    assert "--shake" in _one_line_exit_2(capsys, ["render", "--log", str(log), "--out", str(out), "--shake", shake], log)
+    assert not out.exists()

@@ -8,7 +8,7 @@ import pytest
 from painter.drones import FlightLog
 from painter.errors import InputError
 from reader.camera import Camera
-from reader.render import render_frames, write_video
+from reader.render import camera_shake, render_frames, write_video
 
 CAM = Camera(width=320, height=240, hfov_deg=40)  # 440 px per metre-at-1m: 1 m at 6 m is ~73 px
 
@@ -146,11 +146,45 @@ def test_distractors_blink_move_and_flicker():
     assert len(xs) >= 2 and max(xs) - min(xs) > 5  # the red strobe moves across
 
 
+def test_camera_shake_sways_smoothly_at_its_rms():
+    sway = camera_shake(20000, 30.0, 4.0, np.random.default_rng(0))
+    assert sway.shape == (20000, 2)
+    assert np.allclose(sway.std(axis=0), 4.0, rtol=0.1)
+    steps = np.abs(np.diff(sway, axis=0)).mean()
+    assert 0.2 < steps < 0.8 * 4.0  # a sway, not a new random place every frame
+    assert np.array_equal(camera_shake(50, 30.0, 4.0, np.random.default_rng(1)),
+                          camera_shake(50, 30.0, 4.0, np.random.default_rng(1)))
+
+
+def test_a_shaking_camera_moves_the_view_but_not_its_hot_pixels():
+    """Frame i of a shaken video is frame i of the steady one moved by the sway (the same seed draws the same
+    scene, noise and backgrounds); the sensor's hot pixels stay where they are on the sensor."""
+    cam = Camera(width=320, height=240, fps=30)
+    log = dark(hover(seconds=1.0))
+    opts = dict(scene="clear", seed=5, codec_quality=None, hot_pixels=0.0)
+    steady = list(render_frames(log, cam, **opts))
+    shaken = list(render_frames(log, cam, **opts, shake_px=3.0))
+    sway = camera_shake(len(steady), cam.fps, 3.0, np.random.default_rng([5, 0x5AC]))
+    inner = (slice(12, -12), slice(12, -12))
+    for i in (3, 17, 29):
+        dx, dy = sway[i]
+        assert np.hypot(dx, dy) > 0.5
+        moved = cv2.warpAffine(steady[i], np.float32([[1, 0, dx], [0, 1, dy]]), (cam.width, cam.height),
+                               flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+        err = np.abs(shaken[i][inner].astype(float) - moved[inner]).mean()
+        assert err < 0.5 * np.abs(shaken[i][inner].astype(float) - steady[i][inner]).mean()
+    hot = dict(opts, scene="night", stars=0.0, moon=False, hot_pixels=300.0)
+    spots = [set(zip(*np.nonzero(f.max(axis=2) > 100))) for f in render_frames(log, cam, **hot, shake_px=3.0)]
+    assert len(spots[0]) >= 10 and spots[0] == spots[7] == spots[-1]
+
+
 def test_bad_render_options_raise_input_error():
     with pytest.raises(InputError, match="scene"):
         next(render_frames(hover(), CAM, scene="foggy"))
     with pytest.raises(InputError):
         next(render_frames(hover(), CAM, gain=0))
+    with pytest.raises(InputError, match="shake"):
+        next(render_frames(hover(), CAM, shake_px=-1))
     with pytest.raises(InputError, match="distractor kind"):
         next(render_frames(hover(), CAM, distractors=1, distractor_kinds=("ufo",)))
 

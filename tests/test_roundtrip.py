@@ -60,8 +60,19 @@ def test_a_roll_range_turns_the_cameras_and_conditions_without_one_draw_the_tria
     assert all(-20 <= r <= 20 for r in rolls) and np.ptp(rolls) > 10
 
 
+def test_a_shake_range_is_drawn_only_when_asked_for():
+    plain, shaky = Conditions(), Conditions.from_json({"shake_px": [1, 3]})
+    for i in range(10):
+        a, b = plain.draw(np.random.default_rng(i)), shaky.draw(np.random.default_rng(i))
+        assert a["shake_px"] == 0.0 and 1 <= b["shake_px"] <= 3
+        assert a["camera"] == b["camera"]  # the same camera, shaking
+    assert Conditions.from_json(Conditions.from_json({"shake_px": [0, 2]}).to_json()).shake_px == (0.0, 2.0)
+
+
 @pytest.mark.parametrize("bad, message", [
     ({"distance_m": [8, 5]}, "low <= high"),
+    ({"shake_px": [-1, 2]}, "shake_px"),
+    ({"shake_px": [0, 500]}, "shake_px"),
     ({"roll_deg": [-200, 0]}, "roll_deg"),
     ({"distance_m": 5}, "range"),
     ({"scene": ["moon"]}, "scene"),

@@ -27,6 +27,8 @@ def register(sub) -> None:
     p.add_argument("--fps", type=float, help="override the camera's frame rate")
     p.add_argument("--noise", type=float, default=2.5, help="sensor read noise (8-bit units at gain 1)")
     p.add_argument("--gain", type=float, default=1.0, help="sensor gain (brightens signal and noise)")
+    p.add_argument("--shake", type=float, default=0.0, metavar="PX",
+                   help="camera shake: rms sway of the view per axis in pixels (a mast in gusts, a hand), 0..200")
     p.add_argument("--codec", default="mp4v", choices=["mp4v", "h264"],
                    help="mp4v: MPEG-4 through OpenCV; h264: fragmented MP4 through ffmpeg (survives truncation)")
     p.add_argument("--seed", type=int, default=0)
@@ -62,6 +64,8 @@ def cmd_render(args) -> int:
     over = {k: v for k, v in (("width", args.width), ("height", args.height), ("fps", args.fps)) if v is not None}
     if any(v <= 0 for v in over.values()) or args.distractors < 0 or args.noise < 0 or args.gain <= 0:
         raise InputError("--width, --height, --fps and --gain must be positive, --distractors and --noise >= 0")
+    if not 0 <= args.shake <= 200:
+        raise InputError("--shake must be 0..200 pixels")
     if over.get("fps", 0) > MAX_FPS or args.distractors > MAX_DISTRACTORS:
         raise InputError(f"--fps at most {MAX_FPS} and --distractors at most {MAX_DISTRACTORS}")
     cam = replace(cam, **over)
@@ -71,13 +75,14 @@ def cmd_render(args) -> int:
     total = int((log.t[-1] - log.t[0]) * cam.fps) + 1
     t0 = time.perf_counter()
     frames = render_frames(log, cam, scene=args.scene, distractors=args.distractors, seed=args.seed,
-                           noise=args.noise, gain=args.gain)
+                           noise=args.noise, gain=args.gain, shake_px=args.shake)
     bar = tqdm(frames, total=total, desc="render", unit="frame", disable=total < 300 or not sys.stderr.isatty(),
                mininterval=1)
     n = write_video(bar, args.out, cam.fps, codec=args.codec)
     sec = time.perf_counter() - t0
     res = {"out": str(args.out), "frames": n, "width": cam.width, "height": cam.height, "fps": cam.fps,
-           "scene": args.scene, "distractors": args.distractors, "codec": args.codec, "seconds": round(sec, 2)}
+           "scene": args.scene, "distractors": args.distractors, "shake_px": args.shake, "codec": args.codec,
+           "seconds": round(sec, 2)}
     emit_json(res) if args.json else info(f"{n} frames ({cam.width}x{cam.height}, {args.scene}) -> {args.out}")
     return 0
 
