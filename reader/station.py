@@ -61,6 +61,18 @@ LIVE_S = 0.25  # a track not seen for this long has gone out
 MOVER_GATE_PX = 6.0  # a known mover or lamp continues only this near where it should be (half resolution)
 # any other light at most REACH_MIN_PX from where it was, or 1.5 x (its speed + REACH_SPEED_PX_S) x the time since
 REACH_MIN_PX, REACH_SPEED_PX_S = 8.0, 50.0
+# a camera that shakes (a mast in gusts, a hand) moves the whole view: up to STAB_POINTS still points of the
+# background (refreshed every STAB_REFRESH frames) are followed into each frame (`Station._stabilise`); a point
+# within STAB_STILL_PX of where it was has not moved; the frame is moved back by more than STAB_MIN_PX, at most
+# STAB_MAX_FRAC of its width (full-resolution pixels)
+STAB_POINTS, STAB_REFRESH, STAB_MIN_POINTS, STAB_STILL_PX, STAB_MIN_PX, STAB_MAX_FRAC = 60, 25, 4, 0.15, 0.4, 0.1
+STAB_TOGETHER_PX = 0.5  # the points of one group moved within this of each other
+STAB_SPREAD = 0.25  # ... and span at least this fraction of the frame's width or height
+# for SHAKING_S after a frame was moved back, a pixel is lit only where it is brighter than the background
+# anywhere within one half-resolution pixel (the registration is off by a fraction of a pixel)
+SHAKING_S = 2.0
+_NEIGHBOURS = np.ones((3, 3), np.uint8)
+_LK_STOP = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 20, 0.01)
 
 
 def parse_threshold(value, source: str = "--threshold") -> int | None:
@@ -396,6 +408,9 @@ class Station:
         self.alarms: list[Alarm] = []
         self.frames = 0
         self.skipped = 0
+        self.stabilised = 0  # frames moved back onto the background's view (a shaking camera)
+        self._anchors = None  # still points of the background that a shaking view is followed by
+        self.shaking_until = -np.inf  # until then lights are found against the background's local maximum
         self.last_t = 0.0
 
     # --- per frame ------------------------------------------------------------------------------
@@ -408,20 +423,24 @@ class Station:
             return
         self.frames += 1
         self.last_t = t
-        small = _half(frame, cv2.INTER_AREA)
-        peak = _brightest(frame)
+        small, peak = _half(frame, cv2.INTER_AREA), _brightest(frame)
+        if self.bg is not None:
+            frame, small, peak = self._stabilise(t, frame, small, peak)
         if self.bg is None:
             self._start(frame, small, peak)
         if self.frames % NOISE_EVERY == 0:
             if self.fixed_threshold is None:
                 self._auto_threshold(small)
             self._faint_threshold(peak)
-        diff = cv2.subtract(small, cv2.convertScaleAbs(self.bg))
+        bg, bgp = cv2.convertScaleAbs(self.bg), cv2.convertScaleAbs(self.bgp)
+        if t < self.shaking_until:  # a view moved back is off by a fraction of a pixel: a still edge must not
+            bg, bgp = cv2.dilate(bg, _NEIGHBOURS), cv2.dilate(bgp, _NEIGHBOURS)  # light up as it sways
+        diff = cv2.subtract(small, bg)
         lit = cv2.threshold(diff, self.threshold, 255, cv2.THRESH_BINARY)[1]
         # a light already followed may go on where only the brightest of its pixels stand out (a far LED),
         # within a gate of where it was
         gate = max(12.0, 0.05 * lit.shape[1])
-        faint_diff = cv2.subtract(peak, cv2.convertScaleAbs(self.bgp))
+        faint_diff = cv2.subtract(peak, bgp)
         followed = np.zeros_like(lit)
         for tr in self._live(t):
             cv2.circle(followed, (int(tr.xy[-1][0]), int(tr.xy[-1][1])), int(gate), 255, -1)
@@ -435,6 +454,45 @@ class Station:
         cv2.accumulateWeighted(lit, self.static, 1 / 60)  # lights that stay put stay in this map
         self._follow(t, frame, lit, faint, faint_diff, gate)
         self._tick(t)
+
+    def _stabilise(self, t: float, frame: np.ndarray, small: np.ndarray, peak: np.ndarray) -> tuple:
+        """The frame (and its half-resolution images) moved back onto the background's view, if the camera
+        moved. Still points of the background (stars, a skyline's corners, lamps) are followed into the frame
+        (OpenCV's pyramidal Lucas-Kanade, on the brightest of each 2x2 pixels, where a star stays a sharp
+        point). The view moved where a group of them moved together: at least STAB_MIN_POINTS, and a quarter
+        of all followed, within STAB_TOGETHER_PX, spread over STAB_SPREAD of the frame (a car's lamps, taken
+        into the background as the station started, move together too, but in one place). The others are
+        moving lights, and the sensor's hot pixels, which stay where they are as the view sways. Pixels the
+        move uncovers take the background's values, so the frame's edge shows no light."""
+        ref = cv2.convertScaleAbs(self.bgp)
+        if self._anchors is None or self.frames % STAB_REFRESH == 0:
+            self._anchors = cv2.goodFeaturesToTrack(ref, STAB_POINTS, 0.01, 4, blockSize=3)
+        pts = self._anchors
+        if pts is None or len(pts) < STAB_MIN_POINTS:
+            return frame, small, peak
+        new, ok, _ = cv2.calcOpticalFlowPyrLK(ref, peak, pts, None, winSize=(9, 9), maxLevel=3, criteria=_LK_STOP)
+        found = ok.ravel() == 1
+        d = (new - pts).reshape(-1, 2)[found] * SCALE  # full-resolution pixels
+        where = pts.reshape(-1, 2)[found]
+        is_moved = np.hypot(*d.T) > STAB_STILL_PX
+        moved, where = d[is_moved], where[is_moved]
+        if len(moved) < STAB_MIN_POINTS:
+            return frame, small, peak
+        together = (np.hypot(*(moved[:, None] - moved[None]).transpose(2, 0, 1)) <= STAB_TOGETHER_PX)
+        group = together[int(np.argmax(together.sum(axis=1)))]
+        # the whole view moves: the group spans the frame, not one car's lamps passing
+        spread = np.ptp(where[group], axis=0) / ref.shape[::-1]
+        if group.sum() < max(STAB_MIN_POINTS, 0.25 * len(d)) or spread.max() < STAB_SPREAD:
+            return frame, small, peak
+        dx, dy = (float(v) for v in moved[group].mean(axis=0))
+        if np.hypot(dx, dy) < STAB_MIN_PX or max(abs(dx), abs(dy)) > STAB_MAX_FRAC * frame.shape[1]:
+            return frame, small, peak
+        self.stabilised += 1
+        self.shaking_until = t + SHAKING_S
+        back = cv2.convertScaleAbs(self.bg3)
+        cv2.warpAffine(frame, np.float32([[1, 0, -dx], [0, 1, -dy]]), (frame.shape[1], frame.shape[0]), dst=back,
+                       flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_TRANSPARENT)
+        return back, _half(back, cv2.INTER_AREA), _brightest(back)
 
     def _start(self, frame, small, peak) -> None:
         self.shape = frame.shape
@@ -838,6 +896,7 @@ class Station:
             self._close_message(max(t, self.last_t))
 
     def summary(self) -> dict:
-        """Frames seen, frames skipped, alarms raised, the messages read."""
-        return {"frames": self.frames, "skipped_frames": self.skipped, "alarms": len(self.alarms),
-                "messages": [m.text for m in self.messages]}
+        """Frames seen, frames skipped, frames moved back onto the view (a shaking camera), alarms raised, the
+        messages read."""
+        return {"frames": self.frames, "skipped_frames": self.skipped, "stabilised_frames": self.stabilised,
+                "alarms": len(self.alarms), "messages": [m.text for m in self.messages]}

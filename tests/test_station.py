@@ -519,3 +519,47 @@ def test_evidence_cuts_out_every_character_read_even_at_the_frame_edge_and_skips
     assert view[:20, :20].min() == 255 and view[150:210, 300:340].min() == 255  # every character in the view
     nothing = [char((10, 10, 30, 30), NONE, 1.0)]
     assert np.array_equal(evidence_image(nothing), nothing[0].image)
+
+
+@pytest.mark.parametrize("shake", [0.0, 2.0])
+def test_a_city_skyline_swaying_with_the_camera_is_not_taken_for_lights(shake):
+    """A camera on a mast in gusts sways its whole view by a pixel or two: every lit window and lamp of a
+    skyline then stood above the background somewhere in every frame, and the station followed 210 lights at
+    once (a fifth of real time). The view is now moved back onto the background's (a group of its still
+    points followed into each frame), and a steady camera is left as it is."""
+    import numpy as np
+
+    from painter.drones import FlightLog
+    from reader.camera import Camera
+    from reader.render import render_frames
+
+    t = np.arange(0, 6, 0.01)
+    log = FlightLog(t=t, xyz=np.tile([0, 0, 1.5], (len(t), 1)), rgb=np.zeros((len(t), 3)), backend="sim")
+    cam = Camera(width=640, height=360, fps=20.0, shutter_s=1 / 20)
+    st = Station(default_reader())
+    most = 0
+    for i, f in enumerate(render_frames(log, cam, scene="city", seed=4, shake_px=shake)):
+        st.feed(i / cam.fps, f)
+        most = max(most, len(st.tracks))
+    assert most <= 15
+    assert (st.stabilised > 0.8 * st.frames) if shake else st.stabilised == 0
+
+
+def test_a_sign_painted_before_a_swaying_city_raises_its_alarm(tmp_path, capsys):
+    """A V before a city skyline, filmed by a camera that sways 2.5 px rms: the alarm is raised, and the
+    summary says how many frames were moved back onto the view."""
+    from painter.drones.sim import SimDrone
+    from painter.plan import plan_text
+    from reader.camera import Camera
+    from reader.cli import main
+    from reader.render import render_frames, write_video
+
+    log = SimDrone(wind_mps=0.1, seed=2).fly(plan_text("V"))
+    cam = Camera(width=640, height=360, fps=20.0, shutter_s=1 / 20)
+    video = tmp_path / "shaky.mp4"
+    write_video(render_frames(log, cam, scene="city", seed=4, distractors=1, shake_px=2.5), video, cam.fps)
+    alarms = tmp_path / "alarms.jsonl"
+    assert main(["watch", "--source", str(video), "--alarms", str(alarms), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert [a.rule for a in read_alarms(alarms)] == ["V"] and out["messages"] == ["V"]
+    assert out["stabilised_frames"] > 0.8 * out["frames"]
