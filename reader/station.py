@@ -1,6 +1,9 @@
 """The camera station: watch frames, follow the painting light, cut the message into characters by the
 LED-off gaps, composite and read each character, assemble the message and raise one alarm per message.
 
+A camera that shakes sways its whole view: each frame is first moved back onto the background's view, by
+the move of a group of the background's still points followed into it (`Station._stabilise`).
+
 Which light is the LED: every light above the background is tracked from frame to frame (nearest blob
 within a gate). A light starts on the half-resolution image (the mean of each 2x2 pixels) and, once
 followed, goes on where only the brightest of its 2x2 pixels stands out (a far LED is a point a pixel
