@@ -427,15 +427,16 @@ class Station:
         self.frames += 1
         self.last_t = t
         small, peak = _half(frame, cv2.INTER_AREA), _brightest(frame)
-        if self.bg is not None:
-            frame, small, peak = self._stabilise(t, frame, small, peak)
-        if self.bg is None:
+        first = self.bg is None
+        if first:
             self._start(frame, small, peak)
+        bg, bgp = cv2.convertScaleAbs(self.bg), cv2.convertScaleAbs(self.bgp)
+        if not first:
+            frame, small, peak = self._stabilise(t, frame, small, peak, bgp)
         if self.frames % NOISE_EVERY == 0:
             if self.fixed_threshold is None:
                 self._auto_threshold(small)
             self._faint_threshold(peak)
-        bg, bgp = cv2.convertScaleAbs(self.bg), cv2.convertScaleAbs(self.bgp)
         if t < self.shaking_until:  # a view moved back is off by a fraction of a pixel: a still edge must not
             bg, bgp = cv2.dilate(bg, _NEIGHBOURS), cv2.dilate(bgp, _NEIGHBOURS)  # light up as it sways
         diff = cv2.subtract(small, bg)
@@ -458,7 +459,8 @@ class Station:
         self._follow(t, frame, lit, faint, faint_diff, gate)
         self._tick(t)
 
-    def _stabilise(self, t: float, frame: np.ndarray, small: np.ndarray, peak: np.ndarray) -> tuple:
+    def _stabilise(self, t: float, frame: np.ndarray, small: np.ndarray, peak: np.ndarray,
+                   ref: np.ndarray) -> tuple:
         """The frame (and its half-resolution images) moved back onto the background's view, if the camera
         moved. Still points of the background (stars, a skyline's corners, lamps) are followed into the frame
         (OpenCV's pyramidal Lucas-Kanade, on the brightest of each 2x2 pixels, where a star stays a sharp
@@ -466,8 +468,8 @@ class Station:
         of all followed, within STAB_TOGETHER_PX, spread over STAB_SPREAD of the frame (a car's lamps, taken
         into the background as the station started, move together too, but in one place). The others are
         moving lights, and the sensor's hot pixels, which stay where they are as the view sways. Pixels the
-        move uncovers take the background's values, so the frame's edge shows no light."""
-        ref = cv2.convertScaleAbs(self.bgp)
+        move uncovers take the background's values, so the frame's edge shows no light. `ref` is the
+        background of `peak` (8-bit), which `feed` has made already."""
         if self._anchors is None or self.frames % STAB_REFRESH == 0:
             self._anchors = cv2.goodFeaturesToTrack(ref, STAB_POINTS, 0.01, 4, blockSize=3)
         pts = self._anchors
