@@ -13,7 +13,7 @@ from painter.errors import InputError
 from painter.fileio import read_json
 
 from .camera import Camera
-from .render import SCENES
+from .render import MAX_SHAKE_PX, SCENES
 
 _RANGES = ("distance_m", "yaw_deg", "pitch_deg", "roll_deg", "shake_px", "hfov_deg", "fps", "noise", "wind_mps",
            "distractors", "letter_height_m")
@@ -59,8 +59,8 @@ class Conditions:
                     raise InputError(f"{source}: {k} must be positive")
                 if k in ("noise", "wind_mps", "distractors", "shake_px") and lo < 0:
                     raise InputError(f"{source}: {k} must be >= 0")
-                if k == "shake_px" and hi > 200:
-                    raise InputError(f"{source}: shake_px must be at most 200")
+                if k == "shake_px" and hi > MAX_SHAKE_PX:
+                    raise InputError(f"{source}: shake_px must be at most {MAX_SHAKE_PX:g}")
                 if k == "roll_deg" and not -180 <= lo <= hi <= 180:
                     raise InputError(f"{source}: roll_deg must be within -180..180")
                 kw[k] = (lo, hi)

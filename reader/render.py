@@ -29,6 +29,7 @@ REF_DISTANCE_M = 6.0
 SATURATION = 255.0
 _CORE_PX = 1.2  # half-width of the LED's image core (optics + pixel footprint)
 _BLOCK = 16  # codec block alignment of the regions that are re-compressed
+MAX_SHAKE_PX = 200.0  # camera shake, rms pixels: beyond this the view leaves the frame
 
 
 # --- the still scene and the sensor ---------------------------------------------------------------------
@@ -282,9 +283,9 @@ def render_frames(log: FlightLog, cam: Camera | None = None, *, scene: str = "ni
     cam = cam or Camera()
     if scene not in SCENES:
         raise InputError(f"scene must be one of {', '.join(SCENES)}, got {scene!r}")
-    if distractors < 0 or noise < 0 or gain <= 0 or shot < 0 or bank < 1 or not 0 <= shake_px <= 200:
+    if distractors < 0 or noise < 0 or gain <= 0 or shot < 0 or bank < 1 or not 0 <= shake_px <= MAX_SHAKE_PX:
         raise InputError("render needs distractors >= 0, noise >= 0, gain > 0, shot >= 0, bank >= 1, "
-                         "shake 0..200 px")
+                         f"shake 0..{MAX_SHAKE_PX:g} px")
     rng = np.random.default_rng(seed)
     sensor = Sensor(cam, rng, gain=gain, read=noise, shot=shot, hot_pixels=hot_pixels)
     frames_bank = _background_bank(cam, _sky(cam, scene, rng, moon, stars), sensor, rng, bank, codec_quality,

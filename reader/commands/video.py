@@ -57,15 +57,15 @@ def cmd_render(args) -> int:
     from painter.drones import FlightLog
 
     from ..camera import Camera
-    from ..render import render_frames, write_video
+    from ..render import MAX_SHAKE_PX, render_frames, write_video
 
     log = FlightLog.load(args.log)
     cam = Camera.load(args.camera) if args.camera else Camera()
     over = {k: v for k, v in (("width", args.width), ("height", args.height), ("fps", args.fps)) if v is not None}
     if any(v <= 0 for v in over.values()) or args.distractors < 0 or args.noise < 0 or args.gain <= 0:
         raise InputError("--width, --height, --fps and --gain must be positive, --distractors and --noise >= 0")
-    if not 0 <= args.shake <= 200:
-        raise InputError("--shake must be 0..200 pixels")
+    if not 0 <= args.shake <= MAX_SHAKE_PX:
+        raise InputError(f"--shake must be 0..{MAX_SHAKE_PX:g} pixels")
     if over.get("fps", 0) > MAX_FPS or args.distractors > MAX_DISTRACTORS:
         raise InputError(f"--fps at most {MAX_FPS} and --distractors at most {MAX_DISTRACTORS}")
     cam = replace(cam, **over)
