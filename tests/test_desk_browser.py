@@ -82,10 +82,11 @@ def test_a_published_alarm_appears_live_and_is_acknowledged_only_with_the_token(
         text = _card_text(browser, a["id"])
         for words in ("X 3", "X: require medical assistance", "ridge-north", "87 %", "12.5 s into the video"):
             assert words in text, f"{words!r} not on the card: {text!r}"
-        loaded = browser.execute_script(
-            f"const i = document.querySelector(\"article[data-id='{a['id']}'] img\"); "
-            "return i && i.complete && i.naturalWidth")
-        assert loaded == 120  # the evidence image the desk serves, at its real size
+        # the card is drawn before its image has arrived; wait for the image, then check its size
+        width = (f"const i = document.querySelector(\"article[data-id='{a['id']}'] img\"); "
+                 "return i && i.complete && i.naturalWidth")
+        assert wait_for(lambda: browser.execute_script(width), 5), "the evidence image did not load"
+        assert browser.execute_script(width) == 120  # the evidence image the desk serves, at its real size
 
         # no token: refused, and nothing changes
         _type(browser, "who", "Anna")
