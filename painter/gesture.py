@@ -19,7 +19,7 @@ from scipy.signal import butter, lfilter, lfilter_zi
 
 from .errors import InputError
 from .fileio import atomic_write_bytes, atomic_write_text, read_json
-from .glove import ImuRecording
+from .glove import ImuRecording, implausible
 
 N_WINDOWS = 10
 REJECT = "-"
@@ -286,13 +286,19 @@ class GestureModel:
 
         '-' when the best symbol's probability is below the calibrated threshold (the "not a gesture" class
         takes probability from the symbols, so a shake or half a letter falls below it), unless the gesture is
-        surely among the user's own (`BYPASS`) and its symbol one the user recorded."""
+        surely among the user's own (`BYPASS`) and its symbol one the user recorded; and always, with
+        confidence 1, for a recording that cannot be a gesture (`glove.implausible`: longer than
+        `MAX_GESTURE_S`, or not in g). The shipped network read 30 s of a still hand as M, and a random
+        forest a gesture sent in g but read as raw counts as L."""
         recs = list(recs)
         proba, near = self._proba_and_near(recs)
         sym = np.flatnonzero([c != REJECT for c in self.classes])
         recorded = set(self.exemplars[1]) if self.exemplars is not None else set()
         out = []
-        for p, w in zip(proba, near):
+        for rec, p, w in zip(recs, proba, near):
+            if implausible(rec):  # longer than any gesture, or not in g: whatever the network makes of it
+                out.append((REJECT, 1.0))
+                continue
             best = int(sym[np.argmax(p[sym])])
             bypass = w >= self.BYPASS and self.classes[best] in recorded
             if p[best] < self.threshold and not bypass:

@@ -21,6 +21,27 @@ COUNTS_PER_G = 16384.0
 RAW_MIN, RAW_MAX = -32768, 32767
 GYRO_COUNTS_PER_DPS = 131.0
 PAPER_RATE_HZ = 50.0
+#: the longest a gesture may last: one symbol drawn in the air takes the paper's writer 1-1.6 s, and the
+#: simulator's slowest of 5700 simulated gestures (150 users, every symbol) 5.7 s. Anything longer (a clasp
+#: held while climbing, a glove left moving) is not a gesture, and no model was ever shown one
+MAX_GESTURE_S = 6.0
+#: a glove on a hand reads gravity: the median magnitude of a gesture's samples is 0.39-3.5 g in 5700
+#: simulated gestures (every symbol; an MPU-6050 at +-2 g cannot read more than 3.5) and 0.96-1.12 g in the
+#: writer's. Outside this range the numbers are not g: the wrong units (1/16384 g, or 16384 g), a dead sensor
+GLOVE_G = (0.25, 4.0)
+
+
+def implausible(rec: "ImuRecording") -> str | None:
+    """Why `rec` cannot be one gesture of a glove on a hand (longer than a gesture, or not in g), or None."""
+    held = rec.extra.get("held_s", rec.duration_s)
+    if held > MAX_GESTURE_S:
+        return f"{held:.1f} s, longer than a gesture ({MAX_GESTURE_S:g} s)"
+    g = float(np.median(np.linalg.norm(rec.accel, axis=1)))
+    if not GLOVE_G[0] <= g <= GLOVE_G[1]:
+        return f"it reads {g:.3g} g, a glove on a hand about 1 g"
+    return None
+
+
 _NAME = re.compile(r"^([A-Za-z0-9]+)_(\d+)$")
 
 

@@ -160,6 +160,28 @@ def test_shipped_model_knows_every_symbol_and_reads_a_simulated_sos():
     assert hits >= 2
 
 
+def test_a_hand_held_still_or_wandering_far_longer_than_a_gesture_is_not_a_gesture():
+    from painter.glove import MAX_GESTURE_S, ImuRecording
+    from scipy.ndimage import gaussian_filter1d
+
+    model = default_model()
+    rng = np.random.default_rng(1)
+    pose = np.array([-0.4, 0.05, 0.8])
+    still = pose + rng.normal(0, 0.01, (1500, 3))  # 30 s at 50 Hz: the shipped network alone read it as M
+    wander = gaussian_filter1d(rng.normal(0, 1, (500, 3)), 5, axis=0)
+    wander = pose + 0.3 * wander / wander.std()  # 10 s of a glove moving about: read as N
+    long = [ImuRecording(accel=a, rate_hz=50.0) for a in (still, wander)]
+    assert [lab for lab, _ in model.predict(long)] == [REJECT, REJECT]
+    # the rule is the length alone: a letter of a simulated user is read ...
+    user = random_user(np.random.default_rng(3))
+    letter = simulate_gesture("O", user, np.random.default_rng(4))
+    assert model.predict([letter])[0][0] == "O"
+    # ... and the same letter with the hand then held still until past the limit is not
+    rest = np.repeat(letter.accel[-1:], int(MAX_GESTURE_S * letter.rate_hz) + 1 - len(letter), axis=0)
+    too_long = ImuRecording(accel=np.vstack([letter.accel, rest]), rate_hz=letter.rate_hz)
+    assert too_long.duration_s > MAX_GESTURE_S and model.predict([too_long]) == [(REJECT, 1.0)]
+
+
 def test_cli_synth_train_eval_classify(tmp_path, capsys):
     from reader.cli import main  # in-process: one torch import for all the commands
 
@@ -205,6 +227,28 @@ def test_gravity_frame_puts_the_mean_on_z_and_keeps_every_sample_length():
     np.testing.assert_allclose(m[:, :2].numpy(), 0, atol=1e-5)
     np.testing.assert_allclose(m[:, 2].numpy(), x.mean(dim=2).norm(dim=1).numpy(), rtol=1e-5)
     np.testing.assert_allclose(y.norm(dim=1).numpy(), x.norm(dim=1).numpy(), rtol=1e-5)
+
+
+def test_the_smoothing_knob_keeps_a_letter_s_slow_swing_and_takes_out_a_fast_shake(monkeypatch):
+    """gestnet.SMOOTH (an experiment knob of tools/bench_sim_to_real.py) low-passes the network's input
+    along time: a 1-cycle swing over the gesture passes, a 20-cycle shake on top of it is taken out, and
+    with SMOOTH 0 the input is as it always was."""
+    import torch
+
+    from painter import gestnet
+
+    u = torch.linspace(0, 1, gestnet.RAW_LEN)
+    slow, fast = torch.sin(2 * torch.pi * u), torch.sin(40 * torch.pi * u)
+    raw = torch.stack([slow + fast, torch.zeros_like(u), torch.ones_like(u)])[None]
+    dur = torch.ones(1)
+    plain = gestnet.network_input(raw, dur)
+    monkeypatch.setattr(gestnet, "SMOOTH", 6.0)
+    smooth = gestnet.network_input(raw, dur)
+    want = torch.sin(2 * torch.pi * torch.linspace(0, 1, gestnet.SEQ_LEN))
+    corr = lambda a: float(torch.corrcoef(torch.stack([a, want]))[0, 1])  # noqa: E731
+    assert corr(smooth[0, 0]) > 0.98 > 0.9 > corr(plain[0, 0])
+    monkeypatch.setattr(gestnet, "SMOOTH", 0.0)
+    assert torch.equal(gestnet.network_input(raw, dur), plain)
 
 
 def test_rejection_is_one_threshold_on_the_best_symbol(small_sets):

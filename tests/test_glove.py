@@ -11,7 +11,8 @@ import pytest
 
 from painter import glyphs as G
 from painter.errors import InputError
-from painter.glove import load_dataset, load_folder, load_recording, load_stream, parse_stream, write_recording
+from painter.glove import (ImuRecording, load_dataset, load_folder, load_recording, load_stream, parse_stream,
+                          write_recording)
 from painter.glovesim import (NON_GESTURES, random_user, simulate_gesture, simulate_non_gesture,
                               synthetic_dataset)
 from painter.glovesource import Segmenter, open_glove, parse_line
@@ -164,6 +165,69 @@ def test_segmenter_cuts_by_flex_and_by_motion_energy():
             assert all(0.5 * len(rec) < len(r) <= len(rec) + margin for r in out), ([len(r) for r in out], len(rec))
 
 
+def test_without_a_flex_column_real_letters_are_cut_one_by_one_on_a_noisy_glove_resting_in_new_poses(
+        recordings_dir, streams_dir):
+    """The paper's letters with rests of 1.5-3 s between them: the hand rests where the letter left it, then
+    moves to the next letter's start pose, with 0.5, 1 and 2 times the rest noise of the paper's own glove
+    stream (its first second and its quiet end). The old segmenter measured the motion from the pose at the
+    start and ended a gesture below a fixed 0.05 g: on this glove it never ended, and every stream came out
+    as one piece."""
+    import importlib.util
+
+    from painter.gesture import default_model
+
+    # the streams of tools/bench_glove_stream.py, which measures this over more of them
+    path = Path(__file__).resolve().parent.parent / "tools" / "bench_glove_stream.py"
+    spec = importlib.util.spec_from_file_location("bench_glove_stream_under_test", path)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    noise = bench.rest_noise(streams_dir)
+    real, model, read = load_folder(recordings_dir), default_model(), []
+    rng = np.random.default_rng(3)
+    for k_noise in (0.5, 1.0, 2.0):
+        letters = [real[i] for i in rng.choice(len(real), 6, replace=False)]
+        samples, spans = bench.stream(letters, noise, k_noise, (1.5, 3.0), rng)
+        pieces, cuts = bench.cut(samples)
+        for span, rec in zip(spans, letters):
+            # in exactly one piece, which holds most of it (a still end, or a slow start, may be left out) and
+            # at most 0.5 s of rest with it
+            k = bench.piece_of(span, cuts)
+            assert k is not None, (k_noise, span, cuts)
+            read.append((model.predict([pieces[k]])[0][0], rec.label))
+    assert sum(p == t for p, t in read) >= 16, read  # of 18: the shipped model reads the pieces as the letters
+
+
+def test_a_clasp_held_far_longer_than_a_gesture_comes_out_once_and_whole_then_gestures_are_cut_again():
+    from painter.glove import MAX_GESTURE_S
+
+    rng = np.random.default_rng(5)
+    user = random_user(rng)
+    letters = [simulate_gesture(s, user, rng) for s in "SOSOSOSOSOS"]  # about 20 s of drawing, clasped throughout
+    rate = letters[0].rate_hz
+    moving = np.vstack([r.to_raw_counts() for r in letters])
+    rest = np.tile(np.round(letters[0].accel[0] / np.linalg.norm(letters[0].accel[0]) * 16384).astype(int), (40, 1))
+    one = letters[1].to_raw_counts()
+    for flex in (True, False):
+        rows = ([(r, 100) for r in rest] + [(r, 900) for r in moving] + [(r, 100) for r in rest]
+                + [(r, 900) for r in one] + [(r, 100) for r in rest])
+        seg, out = Segmenter(rate), []
+        for r, fx in rows:
+            got = seg.push(*parse_line(",".join(map(str, r)) + (f",{fx}" if flex else "")))
+            out += [got] if got is not None else []
+        out += [seg.flush()] if seg.active else []
+        # not 6-second pieces of the long clasp, each then read as a letter: the clasp once, its whole length
+        assert len(out) == 2, [round(r.duration_s, 1) for r in out]
+        assert out[0].duration_s > max(MAX_GESTURE_S, 0.9 * len(moving) / rate)
+        assert out[1].duration_s < 2 * one.shape[0] / rate  # the gesture after it, cut as before
+    # past 10 times the limit the samples are counted, not kept
+    seg = Segmenter(rate)
+    n = 12 * seg.max_n
+    for _ in range(n):
+        assert seg.push(np.array([0.0, 0.0, 1.0]), None, 900) is None
+    rec = seg.push(np.array([0.0, 0.0, 1.0]), None, 100)
+    assert len(rec) == seg.keep_n < n and rec.extra["held_s"] == n / rate
+
+
 def test_serial_source_through_a_pseudo_terminal():
     rng = np.random.default_rng(4)
     rec = simulate_gesture("L", random_user(rng), rng)
@@ -224,13 +288,16 @@ def test_replay_folder_and_stream(recordings_dir, streams_dir):
 def test_record_a_users_gestures_from_a_udp_glove_without_overwriting(tmp_path, udp_port, capsys):
     """`gesture record`: each prompted symbol takes the glove's next gesture (flex-cut, over a real UDP socket)
     and is saved in the paper's format after the numbers already in the folder; a glove that goes silent
-    before the last symbol leaves what was recorded and says what is missing (exit 1)."""
+    before the last symbol leaves what was recorded and says what is missing (exit 1); a clasp held longer than
+    a gesture is not saved, and the symbol is asked for again."""
     from reader.cli import main
 
     rng = np.random.default_rng(12)
     user = random_user(rng)
     recs = [simulate_gesture(s, user, rng) for s in "SO"]
-    lines = [ln for r in recs for ln in _lines_for(r, flex=True)] + ["garbled,line"]
+    # before the O, a clasp held 8 s (longer than any gesture): not saved, the O is asked for again
+    held = ImuRecording(accel=np.tile(recs[0].accel[-1], (400, 1)), rate_hz=recs[0].rate_hz)
+    lines = [ln for r in (recs[0], held, recs[1]) for ln in _lines_for(r, flex=True)] + ["garbled,line"]
     out = tmp_path / "me"
     out.mkdir()
     (out / "s_1.csv").write_text("1,2,3\n")  # an earlier session's S, whatever its case
@@ -257,6 +324,7 @@ def test_record_a_users_gestures_from_a_udp_glove_without_overwriting(tmp_path, 
         assert back.label == rec.label and len(back) == len(rec)
         np.testing.assert_allclose(back.accel, rec.accel, atol=1 / 16384)
     assert "draw S (3 of 3)" in stderr and stderr.strip().splitlines()[-1].endswith("1 of 3 not recorded (S)")
+    assert "not a gesture (8.0 s, longer than a gesture (6 s)), not saved: draw O again" in stderr
 
 
 def test_an_uneven_pace_retimes_the_same_path_a_slow_start_leaving_more_of_the_way_for_later():

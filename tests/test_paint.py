@@ -56,6 +56,54 @@ def test_paint_replay_recognises_each_gesture_and_flies_them_in_turn(session, tm
             assert f": {label} (" in line and "RMS" in line
 
 
+def test_paint_flies_nothing_for_a_clasp_held_longer_than_a_gesture_and_says_why(session, tmp_path, capsys):
+    import numpy as np
+
+    from painter.glove import ImuRecording
+
+    model_path, _ = session
+    glove = tmp_path / "glove"
+    glove.mkdir()
+    rng = np.random.default_rng(0)
+    held = ImuRecording(accel=np.array([-0.4, 0.05, 0.8]) + rng.normal(0, 0.05, (1000, 3)), rate_hz=50.0)
+    write_recording(glove / "S_1.csv", held)  # 20 s of a clasped hand
+    rc = main(["paint", "--glove", f"replay:{glove}", "--backend", "sim", "--model", str(model_path),
+               "--log-dir", str(tmp_path / "logs"), "--json"])
+    captured = capsys.readouterr()
+    summary = json.loads(captured.out.strip().splitlines()[-1])
+    assert rc == 0 and summary["rejected"] == 1 and summary["flights"] == 0
+    assert not list((tmp_path / "logs").glob("*.json"))
+    assert "gesture 1: not a gesture (20.0 s, longer than a gesture (6 s)), skipped" in captured.err
+
+
+def test_a_glove_sending_the_other_units_is_named_once_and_the_units_option_reads_it(session, tmp_path, capsys):
+    """A glove stream in g replayed as raw counts (the default) reads 1/16384 g: `paint` says once which
+    units the numbers look like; with `--units g` it says nothing and cuts the clasped gesture as before."""
+    from painter.glovesim import random_user, simulate_gesture
+    import numpy as np
+
+    model_path, _ = session
+    rng = np.random.default_rng(4)
+    rec = simulate_gesture("O", random_user(rng), rng)
+    rest = [f"{x:.4f},{y:.4f},{z:.4f},100" for x, y, z in np.tile(rec.accel[0], (30, 1))]
+    moving = [f"{x:.4f},{y:.4f},{z:.4f},900" for x, y, z in rec.accel]
+    stream = tmp_path / "glove_in_g.csv"
+    stream.write_text("\n".join(rest + moving + rest) + "\n")
+    for units, warned in ((None, True), ("g", False)):
+        args = ["paint", "--glove", f"replay:{stream}", "--backend", "sim", "--model", str(model_path), "--json"]
+        rc = main(args + (["--units", units] if units else []))
+        captured = capsys.readouterr()
+        summary = json.loads(captured.out.strip().splitlines()[-1])
+        assert rc == 0 and summary["gestures"] == 1
+        notes = [ln for ln in captured.err.splitlines() if "are its units 'g'?" in ln]
+        assert len(notes) == (1 if warned else 0), captured.err
+        if warned:
+            assert "e-05 g at the median" in notes[0]  # 1 g / 16384
+            # and the gesture is no gesture, whatever the model: this random forest read it as L and flew it
+            assert summary["rejected"] == 1 and summary["flights"] == 0
+            assert "gesture 1: not a gesture (it reads" in captured.err and "a glove on a hand about 1 g" in captured.err
+
+
 def test_paint_bad_sources_are_one_line_errors(session, tmp_path, capsys):
     model_path, _ = session
     for spec in ("bogus:1", f"replay:{tmp_path / 'nothing'}", "udp:"):

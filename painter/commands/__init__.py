@@ -16,6 +16,14 @@ def info(msg: str) -> None:
     print(msg, file=sys.stderr, flush=True)
 
 
+def add_glove_args(p) -> None:
+    """The options of a live glove's line protocol (`painter.glovesource`), for the commands that open one."""
+    p.add_argument("--units", default="raw", choices=["raw", "g"],
+                   help="the glove's line protocol units: raw MPU-6050 counts (default) or g and deg/s")
+    p.add_argument("--flex-threshold", type=float, default=None,
+                   help="flex reading that means 'hand clasped' (default: the segmenter's)")
+
+
 def parse_floats(text: str, n: int, name: str) -> tuple:
     from ..errors import InputError
 

@@ -8,7 +8,7 @@ from pathlib import Path
 from .. import glyphs as G
 from ..errors import InputError
 from ..executor import add_arguments
-from . import emit_json, info
+from . import add_glove_args, emit_json, info
 
 
 def _letters(text: str) -> list[str]:
@@ -104,9 +104,7 @@ def register(sub) -> None:
     p.add_argument("--letters", required=True, help="the symbols to draw, in this order (e.g. SKOLJ, or ALL)")
     p.add_argument("--times", type=int, default=1, help="recordings of every symbol (default 1)")
     p.add_argument("--out", required=True, type=Path, help="folder for <letter>_<n>.csv (numbers never reused)")
-    p.add_argument("--units", default="raw", choices=["raw", "g"], help="the glove's line protocol units")
-    p.add_argument("--flex-threshold", type=float, default=None,
-                   help="flex reading that means 'hand clasped' (default: the segmenter's)")
+    add_glove_args(p)
     p.add_argument("--idle-timeout", type=float, default=60.0,
                    help="give up when the glove is silent this many seconds (default 60)")
     p.add_argument("--json", action="store_true")
@@ -326,7 +324,7 @@ def _next_number(folder: Path, symbol: str) -> int:
 
 def cmd_record(args) -> int:
     """Prompt for each symbol in turn and save the glove's next gesture as <letter>_<n>.csv."""
-    from ..glove import write_recording
+    from ..glove import implausible, write_recording
     from ..glovesource import open_glove
 
     _positive("--times", args.times)
@@ -336,13 +334,16 @@ def cmd_record(args) -> int:
     todo = [s for s in symbols for _ in range(args.times)]
     saved = []
     with open_glove(args.glove, units=args.units, flex_threshold=args.flex_threshold,
-                    idle_timeout_s=args.idle_timeout) as glove:
+                    idle_timeout_s=args.idle_timeout, warn=info) as glove:
         created = not args.out.exists()
         args.out.mkdir(parents=True, exist_ok=True)  # only once the glove is open: a bad source changes nothing
         gestures = iter(glove.gestures())
         for k, sym in enumerate(todo):
             info(f"draw {sym} ({k + 1} of {len(todo)}): clasp, draw, release")
             rec = next(gestures, None)
+            while rec is not None and (why := implausible(rec)):  # no model would read it: ask again
+                info(f"  not a gesture ({why}), not saved: draw {sym} again")
+                rec = next(gestures, None)
             if rec is None:
                 break
             path = args.out / f"{sym}_{_next_number(args.out, sym)}.csv"

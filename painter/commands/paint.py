@@ -14,7 +14,8 @@ import threading
 from pathlib import Path
 
 from ..errors import InputError
-from . import emit_json, info
+from ..glove import implausible
+from . import add_glove_args, emit_json, info
 from .fly import add_backend_args, make_drone
 
 SOURCES = ("serial:", "udp:", "replay:")
@@ -25,6 +26,7 @@ def register(sub) -> None:
     p = sub.add_parser("paint", help="live: glove gestures -> recognised letters -> flights, one after another")
     p.add_argument("--glove", required=True, metavar="SOURCE",
                    help="serial:/dev/ttyUSB0[?baud=115200], udp:127.0.0.1:5005 or replay:DIR")
+    add_glove_args(p)
     add_backend_args(p)
     p.add_argument("--model", type=Path, default=None, help="gesture model (default: the shipped one)")
     p.add_argument("--log-dir", type=Path, default=None, help="write each flight log here as NN_<letter>.json")
@@ -52,7 +54,7 @@ class _Replay:
         pass
 
 
-def open_source(spec: str, realtime: bool = False):
+def open_source(spec: str, realtime: bool = False, units: str = "raw", flex_threshold: float | None = None):
     """The glove source the spec names (`painter.glovesource` where present)."""
     if not spec.startswith(SOURCES) or len(spec.split(":", 1)[1]) == 0:
         raise InputError(f"--glove {spec!r}: expected serial:PORT[?baud=N], udp:HOST:PORT or replay:DIR")
@@ -62,11 +64,12 @@ def open_source(spec: str, realtime: bool = False):
         if spec.startswith("replay:"):
             return _Replay(spec.split(":", 1)[1])
         raise InputError(f"--glove {spec!r}: live glove sources need painter.glovesource, not installed") from None
-    return open_glove(spec, realtime=realtime)
+    return open_glove(spec, realtime=realtime, units=units, flex_threshold=flex_threshold, warn=info)
 
 
 def _recognise(source, model, out: queue.Queue, stop: threading.Event, limit) -> None:
-    """Reader thread: each gesture as it ends -> (index, label or '-', confidence) on the queue."""
+    """Reader thread: each gesture as it ends -> (index, label or '-', confidence, why it cannot be a gesture
+    or None, error) on the queue."""
     n = 0
     try:
         for rec in source.gestures():
@@ -74,11 +77,11 @@ def _recognise(source, model, out: queue.Queue, stop: threading.Event, limit) ->
                 break
             label, conf = model.predict([rec])[0]
             n += 1
-            out.put((n, str(label), float(conf), None))
+            out.put((n, str(label), float(conf), implausible(rec), None))
             if limit is not None and n >= limit:
                 break
     except Exception as e:  # a broken source ends the session with its own message
-        out.put((n, None, 0.0, e))
+        out.put((n, None, 0.0, None, e))
     out.put(None)
 
 
@@ -99,7 +102,7 @@ def cmd_paint(args) -> int:
         raise InputError(f"--height {args.height:g} --base {args.base:g}: no letter fits: {e}") from None
     drone = make_drone(args)  # option errors before anything opens
     model = GestureModel.load(args.model) if args.model else default_model()
-    source = open_source(args.glove, args.realtime)
+    source = open_source(args.glove, args.realtime, args.units, args.flex_threshold)
     summary = {"gestures": 0, "recognised": [], "rejected": 0, "flights": 0, "flown": []}
     todo: queue.Queue = queue.Queue()
     stop = threading.Event()
@@ -117,14 +120,14 @@ def cmd_paint(args) -> int:
             item = todo.get()
             if item is None:
                 break
-            n, label, conf, err = item
+            n, label, conf, why, err = item
             if err is not None:
                 raise err
             summary["gestures"] += 1
             summary["recognised"].append(label)
             if label == REJECT:
                 summary["rejected"] += 1
-                info(f"gesture {n}: not a gesture (confidence {conf:.2f}), skipped")
+                info(f"gesture {n}: not a gesture ({why or f'confidence {conf:.2f}'}), skipped")
                 continue
             try:
                 plan = plan_text(label, height=args.height, base=args.base)
