@@ -18,6 +18,11 @@ CHANNELS = 8
 USE_DURATION = True  # feed log duration to the network
 #: dilated blocks a new network gets (`GestureNet`'s `context`); models saved without it have none
 CONTEXT = 2
+#: Gaussian low-pass of the input along time, sigma in SEQ_LEN points (0: none). An experiment knob for
+#: `tools/bench_sim_to_real.py --set net.SMOOTH=6` (2026-12-24: sim-to-real +0.067 +- 0.020 over 20 seeds;
+#: docs/notes/gesture.md), but all 38 symbols read worse (0.963 -> 0.916); saved models do not record it,
+#: so it must stay 0 for the shipped model
+SMOOTH = 0.0
 #: training augmentation: sensor rotation (deg), per-axis gain spread, noise (g), crop of either end (fraction),
 #: time warp strength (0..1), log-duration jitter
 AUG = {"rot": 20.0, "axis_scale": 0.0, "noise": 0.0, "crop": 0.08, "pad": 0.0, "warp": 0.0, "dur": 0.0}
@@ -70,6 +75,11 @@ def network_input(raw: torch.Tensor, dur: torch.Tensor, start=None, end=None, wa
     g_lo = torch.gather(raw, 2, lo.unsqueeze(1).expand(-1, 3, -1))
     g_hi = torch.gather(raw, 2, (lo + 1).unsqueeze(1).expand(-1, 3, -1))
     x = g_lo * (1 - w) + g_hi * w
+    if SMOOTH > 0:
+        r = int(3 * SMOOTH)
+        k = torch.exp(-0.5 * (torch.arange(-r, r + 1, dtype=x.dtype) / SMOOTH) ** 2)
+        k = (k / k.sum()).view(1, 1, -1).expand(3, 1, -1)
+        x = torch.nn.functional.conv1d(torch.nn.functional.pad(x, (r, r), mode="replicate"), k, groups=3)
     if canonical:
         x = gravity_frame(x)
     mean = x.mean(dim=2, keepdim=True)
