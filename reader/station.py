@@ -46,8 +46,9 @@ from .cnn import NONE, Reader, Reading
 
 SCALE = 2  # lights are found on a half-resolution image
 # a flickering lamp is followed as many short tracks: their times add up where one went out unmoved and the
-# next lit within this many half-resolution pixels and seconds
-STILL_SPOT_PX, STILL_SPOT_GAP_S = 5.0, 2.0
+# next lit within this many half-resolution pixels and seconds (a star jittering with a shaking camera may
+# shine a second, go out for ten and light again at the same spot)
+STILL_SPOT_PX, STILL_SPOT_GAP_S = 5.0, 30.0
 # a light that stays within FIXED_PX (half-resolution px) for `fixed_s`, or within FIXED_PX_LONG for twice
 # that, is a lamp: a far LED drawing a 1's short flag moves only 4 px in its first 1.5 s, a flickering
 # lamp's centroid jitters by up to 3-4 px
@@ -255,6 +256,8 @@ class Track:
         self.continues = True  # lit where and when the character's light was last seen (a broken-off piece)
         self.checked_s = 0.0
         self.still_s = 0.0  # how long a flickering light shone still at this spot before this track began
+        self.over_light = False  # lit where the background holds a light already (a star, a window)
+        self.went = False  # its path, averaged over half a second, has gone FIXED_PX_LONG (`travel`)
         self.prev = None  # the moving light this one carries on from, after a gap (a dim light that flickers)
         self.companion = None  # the passer-by from the edge it lit beside (a car's other lamp?), until judged
         self.carries_char = False  # taken as painting where the character's light was just lost
@@ -323,6 +326,18 @@ class Track:
         ts, p = np.asarray(self.ts), np.asarray(self.xy, float)
         p = p[min(int(np.searchsorted(ts, ts[0] + BIN_S)), len(p) - 1):]  # (a stray first spot is no move)
         return float(np.abs(p - p[0]).max()) < radius
+
+    def travel(self, window_s: float = 0.5) -> float:
+        """How far it went (half-resolution px, the larger axis): the extent of its path averaged over
+        `window_s`, so that a star jittering about one place in a swaying view goes nowhere however long
+        it shines."""
+        ts, p = np.asarray(self.ts), np.asarray(self.xy, float)
+        if len(p) < 2:
+            return 0.0
+        k = max(1, min(len(p), int(round(window_s / max(float(np.median(np.diff(ts))), 1e-3)))))
+        c = np.cumsum(np.vstack([np.zeros((1, 2)), p]), axis=0)
+        mean = (c[k:] - c[:-k]) / k
+        return float(np.ptp(mean, axis=0).max())
 
     def steady_mover(self, window_s: float, history_s: float = 6.0) -> bool:
         """Moving on a straight line without ever slowing down over the last `window_s`, on that line over its
@@ -547,12 +562,19 @@ class Station:
                 continue
             # a light where lights stay put starts no track, but the painting light may pause there (at a
             # corner): it carries on if it has not moved
-            if self.static[int(cy), int(cx)] > 0.35 * 255 and (best is None or best.mover or np.hypot(
+            # (as does a spot where a light shone unmoved for `fixed_s`, in one light or in flickers: a lamp, or
+            # a star that a swaying camera makes flicker)
+            spot = self._still_spot(cx, cy, t)
+            lamp = spot is not None and spot[2] >= self.fixed_s
+            if lamp:
+                spot[3] = t  # still there
+            if (lamp or self.static[int(cy), int(cx)] > 0.35 * 255) and (best is None or best.mover or np.hypot(
                     best.xy[-1][0] - cx, best.xy[-1][1] - cy) > MOVER_GATE_PX):
                 continue
             if best is None:
                 best = Track(t, (cx, cy), box)
-                best.still_s = self._still_before(t, cx, cy)
+                best.still_s = spot[2] if spot is not None else 0.0
+                best.over_light = self._background_light(cx, cy)
                 m = 0.03 * lit.shape[1]
                 # a light coming in over the frame's edge is a passer-by until it proves otherwise
                 best.from_edge = cx < m or cy < m or cx > lit.shape[1] - m or cy > lit.shape[0] - m
@@ -594,8 +616,8 @@ class Station:
                 for other in self.char_tracks:  # the same lamp's earlier flickers
                     if other.fixed(radius) and np.hypot(*np.subtract(other.xy[0], tr.xy[0])) < STILL_SPOT_PX:
                         other.mover, other.patches = True, []
+                self._went_out_still(tr)  # a light lit there again is this lamp
                 x, y = (int(v) for v in tr.xy[0])
-                cv2.circle(self.static, (x, y), 6, 255.0, -1)  # and stays fixed: ignore that spot from now on
                 self.log(f"fixed light at {x * SCALE},{y * SCALE} ignored (not the painting light)")
             # (a light that carries on from others is judged with them once it has moved on its own a while)
             if not tr.mover and tr.span_s >= self.mover_s and tr.on_s >= LINK_OWN_S and tr.span_s - tr.checked_s >= 0.2:
@@ -603,8 +625,10 @@ class Station:
                 if tr.steady_mover(self.mover_s):
                     tr.mover, tr.patches = True, []
                     self.log(f"light moving steadily since {tr.t0:.1f}s ignored (not the painting light)")
+            # a light where one shone unmoved before, or where the background holds one, is that light
+            # flickering (a star in a swaying view) until it moves
             if not tr.mover and tr not in self.char_tracks and tr.on_s >= self._on_s_needed(tr) \
-                    and self._in_region(tr):
+                    and self._in_region(tr) and not ((tr.still_s > 0 or tr.over_light) and tr.fixed(FIXED_PX)):
                 # a short light that does not carry on from the character's light is judged when it ends
                 tr.continues = self._continues(tr, gate)
                 tr.carries_char = bool(self.char_tracks) and tr.continues
@@ -620,6 +644,8 @@ class Station:
                     tr.mover, tr.patches = True, []
                     self.log(f"light at {tr.t0:.1f}s lit up moving ignored (the drone starts every stroke at rest)")
         self.char_tracks = [tr for tr in self.char_tracks if not tr.mover and not self._flash(tr, t)]
+        if len(self.char_tracks) > 1 and self.frames % 5 == 0:  # (a fifth of a second late at most)
+            self._split_at_gap()
         if self.char_tracks:
             self.char_t0 = min(tr.t0 for tr in self.char_tracks)
             if self.message is not None and not self.message.chars:
@@ -639,6 +665,29 @@ class Station:
             self.char_t0 = None
             if self.message is not None and not self.message.chars:
                 self.message = None
+
+    def _split_at_gap(self) -> None:
+        """Lights that joined the character without painting anything (a star swaying in and out of the
+        threshold, which goes nowhere however long it shines: `Track.travel`) may hold a gap between two
+        characters open, and the next character's light then joins this one. Counting only the lights that
+        went somewhere, a gap of `char_gap_s` before a light ends the character there."""
+        order = sorted(self.char_tracks, key=lambda tr: tr.t0)
+        lit = None  # when the lights that went somewhere were last seen, so far
+        for k, tr in enumerate(order):
+            tr.went = tr.went or tr.travel() >= FIXED_PX_LONG  # (once it went somewhere, it has)
+            if not tr.went:
+                continue
+            if lit is not None and tr.t0 - lit >= self.char_gap_s:
+                self.char_tracks, self.char_t0, self.last_lit = order[:k], order[0].t0, lit
+                self._close_char()
+                if tr.t0 - lit >= self.message_gap_s and self.message is not None:
+                    self._close_message(lit + self.message_gap_s)
+                if self.message is None:
+                    self.message = Message(t0=round(tr.t0, 1))
+                tr.continues, tr.carries_char = True, False  # the next character's first light
+                self.char_tracks = order[k:]  # (whose char_t0 and last_lit the caller sets next, as every frame)
+                return
+            lit = tr.t1 if lit is None else max(lit, tr.t1)
 
     def _live(self, t: float) -> list[Track]:
         """The tracks seen within the last LIVE_S."""
@@ -697,10 +746,15 @@ class Station:
         return next((sp for sp in self.still_spots if np.hypot(x - sp[0], y - sp[1]) < STILL_SPOT_PX
                      and (t is None or t - sp[3] < STILL_SPOT_GAP_S)), None)
 
-    def _still_before(self, t: float, x: float, y: float) -> float:
-        """Seconds a light shone unmoved at (x, y) in its flickers before now (0 if none lately)."""
-        sp = self._still_spot(x, y, t)
-        return sp[2] if sp is not None else 0.0
+    def _background_light(self, x: float, y: float) -> bool:
+        """Does the background (of the brightest of each 2x2 pixels) hold a light at (x, y): its brightest
+        pixel within one of it stands the threshold above the sky around it (15x15 pixels, the median)?
+        The drone's LED lights on the sky; a star that the camera's sway lifts over the threshold and drops
+        again is there in the background all along."""
+        xi, yi = int(round(x)), int(round(y))
+        near = self.bgp[max(0, yi - 1):yi + 2, max(0, xi - 1):xi + 2]
+        sky = self.bgp[max(0, yi - 7):yi + 8, max(0, xi - 7):xi + 8]
+        return near.size > 0 and float(near.max()) - float(np.median(sky)) >= self.threshold
 
     def _went_out_still(self, tr: Track) -> None:
         """Remember where a light went out without having moved: a flickering lamp lights there again."""

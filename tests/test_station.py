@@ -254,6 +254,82 @@ def test_a_flash_beside_the_letter_in_the_gap_is_not_part_of_the_character(flash
     assert spans == [(1.0, 2.5), (4.5, 6.0)], lines
 
 
+def _two_characters_and(other_lights) -> tuple[list, list]:
+    """`_drawn_spans` of two one-stroke characters 1.8 s apart (down a line at 3.4-4.9 s, across at
+    6.7-8.2 s) and the lights `other_lights(t)` gives."""
+    def lights(t):
+        out = list(other_lights(t))
+        if 3.4 <= t <= 4.9:
+            out.append((300, 120 + 120 * _ease((t - 3.4) / 1.5)))
+        if 6.7 <= t <= 8.2:
+            out.append((250 + 120 * _ease((t - 6.7) / 1.5), 180))
+        return out
+
+    return _drawn_spans(lights, seconds=9.5)
+
+
+@pytest.mark.parametrize("first_shone", [(0.2, 1.6), (0.2, 2.4)])  # too short to be judged a lamp; judged one
+def test_a_star_jittering_with_a_shaking_camera_that_lights_again_is_no_stroke(first_shone):
+    """A camera swaying a pixel makes a star beside the letter rise over the threshold for a second, fall
+    under it, and rise again seconds later at the same spot, a pixel off. Lit again in the dark after an S,
+    it held the character open and SOS was read as SD (night sky, 1 px rms of sway). A light that shone
+    unmoved at a spot (or was judged a lamp there) is now remembered there for 30 s, and a light lit there
+    again is that lamp until it moves."""
+    import numpy as np
+
+    jitter = np.random.default_rng(0)
+
+    def star(t):
+        if first_shone[0] <= t <= first_shone[1] or 5.6 <= t <= 6.4:  # beside the letter
+            return [(330 + jitter.uniform(-1.5, 1.5), 100 + jitter.uniform(-1.5, 1.5))]
+        return []
+
+    spans, lines = _two_characters_and(star)
+    assert [s for s in spans if s[0] > 3] == [(3.4, 4.9), (6.7, 8.2)], lines
+
+
+def test_a_star_of_the_background_that_a_swaying_view_lifts_over_the_threshold_is_no_stroke():
+    """A star beside the letter is in the station's background from the start. When the view sways by a
+    pixel or two, the star's edge stands over the threshold, a new light each time, though none shone
+    there before (clear sky, 1 px rms of sway: SOS read as S). A light lit where the background already
+    holds one does not join the character until it moves."""
+    import numpy as np
+
+    jitter = np.random.default_rng(1)
+
+    def star(t):  # shining all along; the view sways in the gap
+        dx, dy = (jitter.uniform(-1, 1, 2) if 5.4 <= t <= 6.3 else (0, 0))
+        return [(330 + dx, 100 + dy)]
+
+    spans, lines = _two_characters_and(star)
+    assert spans == [(3.4, 4.9), (6.7, 8.2)], lines
+
+
+@pytest.mark.parametrize("seed", [3, 5, 7])
+def test_a_star_swaying_about_one_place_through_the_gap_does_not_join_two_characters(seed):
+    """A camera swaying 2 px (rms; `render --shake`'s sway) makes a star beside the letter rise over the
+    threshold while the first character is painted and stay over it, wandering about its place by more
+    than a lamp may, through the dark between the characters and on. It held the gap open until it was
+    judged a lamp, too late: the next character's light had joined the first, and SOS in the night sky
+    was read as one B. Counting only the lights that went somewhere (their path averaged over half a
+    second), the gap ends the first character. (Seeds 0-9: the code before kept the gap in 3, this in 9;
+    the one left, the star lit at 6.6 s, starts the second character 0.1 s early.)"""
+    import numpy as np
+
+    from reader.render import camera_shake
+
+    sway = camera_shake(300, 30.0, 2.0, np.random.default_rng(seed))
+
+    def star(t):
+        if 4.0 <= t <= 7.6:
+            dx, dy = sway[int(round(t * 30))]
+            return [(330 + dx, 100 + dy)]
+        return []
+
+    spans, lines = _two_characters_and(star)
+    assert [s for s in spans if s[0] > 3] == [(3.4, 4.9), (6.7, 8.2)], lines
+
+
 def test_the_next_stroke_may_start_a_stroke_length_away_from_the_strokes_so_far():
     """E's first stroke here is its middle bar; the next starts at the top, half the letter's height away.
     Judged a lone light (0.5 s to count), it came too late: the bar was cut off as a character of its own
