@@ -136,11 +136,14 @@ def test_training_keeps_its_freed_memory_instead_of_faulting_it_in_every_step():
                              text=True, timeout=120, check=True)
         return float(out.stdout.split()[-1])
 
-    # a step of 128 crops maps and faults in its largest buffers afresh (8,000-21,000 pages a step measured;
-    # 2,164 once, beside two training jobs, when the kernel may have handed out huge pages) unless malloc
-    # keeps them (0 measured, now and then one 16 MB block: 4,096 pages over the 8 steps)
+    # a step of 128 crops maps and faults in its largest buffers afresh (4,800-21,000 pages a step measured)
+    # unless malloc keeps them (0 measured, now and then one 16 MB block: 4,096 pages over the 8 steps).
+    # Untuned glibc moves its own mmap threshold as blocks are freed, so the plain run is not always that
+    # bad (2,164 once, and 444 in a CI run beside a training job): the tuned run is judged on its own
     plain, kept = faults("plain"), faults("fit")
-    assert plain > 1500 and kept < min(1500, plain / 3), (plain, kept)
+    assert kept < 1500, (plain, kept)
+    if plain > 1500:  # where the plain run faults, the tuned one does so far less
+        assert kept < plain / 3, (plain, kept)
 
 
 def test_half_a_letter_is_none_only_where_it_is_no_whole_symbol():
