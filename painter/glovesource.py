@@ -26,7 +26,7 @@ from urllib.parse import parse_qs
 import numpy as np
 
 from .errors import InputError
-from .glove import COUNTS_PER_G, GYRO_COUNTS_PER_DPS, MAX_GESTURE_S, PAPER_RATE_HZ, ImuRecording, load_folder
+from .glove import COUNTS_PER_G, GLOVE_G, GYRO_COUNTS_PER_DPS, MAX_GESTURE_S, PAPER_RATE_HZ, ImuRecording, load_folder
 
 DEFAULT_FLEX_THRESHOLD = 500.0  # half of a 10-bit analogRead span: bent past the middle
 #: without a flex column, a gesture starts when the motion energy passes REST_ON times the glove's jitter at
@@ -207,13 +207,13 @@ class GloveSource:
             yield rec
 
     def _check_units(self, accel) -> None:
-        """A glove on a hand reads about 1 g: after UNITS_CHECK_N samples whose median magnitude is far from
-        it, say once which units the numbers look like (the samples are used as they are)."""
+        """A glove on a hand reads about 1 g: after UNITS_CHECK_N samples whose median magnitude is outside
+        `GLOVE_G`, say once which units the numbers look like (the samples are used as they are)."""
         self._first.append(float(np.linalg.norm(accel)))
         if len(self._first) < UNITS_CHECK_N:
             return
         g, self._first = float(np.median(self._first)), None
-        if 0.3 <= g <= 3.0:
+        if GLOVE_G[0] <= g <= GLOVE_G[1]:  # the range `glove.implausible` accepts a gesture in
             return
         other = "g" if self.units == "raw" else "raw"
         msg = (f"{self.name}: the accelerometer reads {g:.3g} g at the median of its first {UNITS_CHECK_N} "
