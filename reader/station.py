@@ -889,6 +889,10 @@ class Station:
         self.log(f"character {len(self.message.chars)} at {ch.t0:.1f}-{ch.t1:.1f}s read as {r.symbol} "
                  f"({r.confidence:.2f})")
         if r.symbol != NONE and r.confidence >= self.min_confidence:  # only a confident read says where it paints
+            # where the reader found the symbol, not every light that joined the character (a passing car's
+            # lamps below the letter stretched the region to the frame's edge, and then joined the next one)
+            if r.bbox is not None:
+                box = (r.bbox[0], r.bbox[1], r.bbox[0] + r.bbox[2], r.bbox[1] + r.bbox[3])
             self.region = box if self.region is None else (min(self.region[0], box[0]), min(self.region[1], box[1]),
                                                            max(self.region[2], box[2]), max(self.region[3], box[3]))
         self._drop_char_tracks()

@@ -330,6 +330,27 @@ def test_a_star_swaying_about_one_place_through_the_gap_does_not_join_two_charac
     assert [s for s in spans if s[0] > 3] == [(3.4, 4.9), (6.7, 8.2)], lines
 
 
+def test_lights_that_joined_a_character_below_it_do_not_widen_where_the_message_is_painted():
+    """A car's lamps, lit at rest below the letter and driving off, joined the first S of SOS (city sky,
+    0.5 px of sway, seed 3 of tools/bench_shake.py), and the region where the message is painted, the
+    union of that character's lights, reached the frame's bottom edge. Another lamp moving there in the
+    dark after the O then joined it, held the gap open, and O and S were read as one D. The region is now
+    where the reader found each symbol."""
+    def lights(t):
+        out = []
+        for start in (1.0, 4.1, 7.2):  # three characters, down a line each, 1.6 s apart
+            if start <= t <= start + 1.5:
+                out.append((300, 100 + 120 * _ease((t - start) / 1.5)))
+        if 1.3 <= t <= 2.3:  # a lamp below the letter, lit at rest, moving off
+            out.append((300 - 50 * _ease((t - 1.3) / 1.0), 330))
+        if 5.4 <= t <= 7.6:  # another, through the gap after the second character
+            out.append((420 - 80 * _ease((t - 5.4) / 2.2), 335))
+        return out
+
+    spans, lines = _drawn_spans(lights, seconds=10.5)
+    assert spans == [(1.0, 2.5), (4.1, 5.6), (7.2, 8.7)], lines
+
+
 def test_the_next_stroke_may_start_a_stroke_length_away_from_the_strokes_so_far():
     """E's first stroke here is its middle bar; the next starts at the top, half the letter's height away.
     Judged a lone light (0.5 s to count), it came too late: the bar was cut off as a character of its own
