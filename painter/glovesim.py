@@ -33,7 +33,11 @@ GRAVITY = 9.81
 FINE_HZ = 250.0
 #: Lower-case forms never used: they are another symbol's form (l = I = 1, i = I with a dot).
 _NO_LOWER = {"L", "I"}
-NON_GESTURES = ("shake", "random", "half", "still")
+NON_GESTURES = ("shake", "random", "half", "still", "wander")
+#: A "wander" is the hand clasped and drifting about for WANDER_S seconds, shapeless: a slow meander (a
+#: smoothed random velocity, turning every 0.1-0.5 s) over 5-40 cm. The other kinds last 0.2-2.3 s, and
+#: before this kind the shipped network read 46 of 60 such wanders as a letter (arrow, Z, 7).
+WANDER_S = (2.0, 5.8)
 #: The share of people who draw at an uneven pace. For them the speed drifts over a letter by up to
 #: +-PACE_DRIFT in log speed from the middle to either end. The drift is a habit per symbol: one starts an S
 #: slowly and finishes it fast, another opens an L fast. Their speed also wanders within one gesture, with
@@ -390,7 +394,8 @@ def simulate_gesture(symbol: str, user: GloveUser, rng: np.random.Generator, kee
 
 
 def simulate_non_gesture(kind: str, user: GloveUser, rng: np.random.Generator, symbols=G.SYMBOLS) -> ImuRecording:
-    """A clasped-hand motion that is not a symbol: 'shake', 'random' motion, 'half' a letter, 'still' hand."""
+    """A clasped-hand motion that is not a symbol: 'shake', 'random' motion, 'half' a letter, 'still' hand,
+    or a long shapeless 'wander'."""
     rate = FINE_HZ
     if kind == "shake":
         dur = rng.uniform(0.5, 1.8)
@@ -410,6 +415,13 @@ def simulate_non_gesture(kind: str, user: GloveUser, rng: np.random.Generator, s
         xyz = full[: max(int(keep * len(full)), 20)] if rng.random() < 0.7 else full[-max(int(keep * len(full)), 20):]
     elif kind == "still":
         xyz = gaussian_filter1d(rng.normal(0, 0.004, (int(rng.uniform(0.6, 1.6) * rate), 3)), 10, axis=0)
+    elif kind == "wander":
+        v = gaussian_filter1d(rng.normal(0, 1, (int(rng.uniform(*WANDER_S) * rate), 3)),
+                              rate * rng.uniform(0.1, 0.5), axis=0)
+        xyz = np.cumsum(v, axis=0)
+        xyz -= xyz[0]
+        xyz *= rng.uniform(0.05, 0.4) / max(float(np.ptp(xyz, axis=0).max()), 1e-9)
+        xyz[:, 1] *= rng.uniform(0.1, 0.6)  # mostly in the plane the hand draws in (x right, z up)
     else:
         raise ValueError(f"unknown non-gesture kind {kind!r}; choose from {NON_GESTURES}")
     xyz = np.asarray(xyz)

@@ -64,7 +64,7 @@ def test_paper_protocol_on_the_shared_recordings(recordings_dir):
 @pytest.fixture(scope="module")
 def small_sets():
     train = synthetic_dataset("SOL", users=12, per_user=2, seed=1)
-    test = synthetic_dataset("SOL", users=4, per_user=2, seed=99)  # users never seen in training
+    test = synthetic_dataset("SOL", users=8, per_user=2, seed=99)  # users never seen in training
     neg = synthetic_non_gestures(24, seed=5, symbols="SOL")
     return train, test, neg
 
@@ -75,7 +75,7 @@ def test_rf_learns_simulated_users_and_rejects_non_gestures(small_sets):
     assert REJECT in model.classes and 0 < model.threshold < 1
     res = evaluate(model, test)
     assert res["accuracy"] > 0.6 and res["n"] == len(test)  # chance is 1/3
-    assert sum(res["confusion"]["S"].values()) == 8
+    assert sum(res["confusion"]["S"].values()) == 16
     new_neg = synthetic_non_gestures(40, seed=77, symbols="SOL")
     rejected = np.mean([lab == REJECT for lab, _ in model.predict(new_neg)])
     assert rejected > res["rejected"] / res["n"]
@@ -180,6 +180,23 @@ def test_a_hand_held_still_or_wandering_far_longer_than_a_gesture_is_not_a_gestu
     rest = np.repeat(letter.accel[-1:], int(MAX_GESTURE_S * letter.rate_hz) + 1 - len(letter), axis=0)
     too_long = ImuRecording(accel=np.vstack([letter.accel, rest]), rate_hz=letter.rate_hz)
     assert too_long.duration_s > MAX_GESTURE_S and model.predict([too_long]) == [(REJECT, 1.0)]
+
+
+def test_a_clasped_hand_drifting_about_for_a_few_seconds_is_not_a_gesture():
+    """A wander (the clasped hand drifting about, shapeless, for 2-5.8 s: shorter than MAX_GESTURE_S, so no
+    rule of length rejects it) is not a letter, while the letters of the same simulated people are read.
+    The model shipped before 2026-12-24, never shown a non-gesture longer than 2.3 s, read 65 % of them as a
+    letter (arrow, Z, 7); the shipped one is trained with them."""
+    from painter.glovesim import simulate_non_gesture
+
+    model = default_model()
+    rng = np.random.default_rng(11)
+    people = [random_user(rng) for _ in range(30)]
+    wanders = [simulate_non_gesture("wander", user, rng) for user in people]
+    assert min(w.duration_s for w in wanders) > 1.8
+    assert np.mean([lab == REJECT for lab, _ in model.predict(wanders)]) >= 0.9
+    letters = [simulate_gesture(s, user, rng) for user in people[:10] for s in "SOHELP"]
+    assert np.mean([lab == r.label for (lab, _), r in zip(model.predict(letters), letters)]) >= 0.9
 
 
 def test_cli_synth_train_eval_classify(tmp_path, capsys):

@@ -11,8 +11,8 @@ import pytest
 
 from painter import glyphs as G
 from painter.errors import InputError
-from painter.glove import (ImuRecording, load_dataset, load_folder, load_recording, load_stream, parse_stream,
-                          write_recording)
+from painter.glove import (MAX_GESTURE_S, ImuRecording, implausible, load_dataset, load_folder, load_recording,
+                          load_stream, parse_stream, write_recording)
 from painter.glovesim import (NON_GESTURES, random_user, simulate_gesture, simulate_non_gesture,
                               synthetic_dataset)
 from painter.glovesource import Segmenter, open_glove, parse_line
@@ -126,6 +126,11 @@ def test_non_gestures_have_no_label_and_shakes_are_fast():
     shake = simulate_non_gesture("shake", user, rng).accel
     still = simulate_non_gesture("still", user, rng).accel
     assert np.diff(shake, axis=0).std() > 3 * np.diff(still, axis=0).std()
+    # a wander lasts longer than the other kinds (0.2-2.3 s), but no longer than a gesture may
+    wanders = [simulate_non_gesture("wander", random_user(rng), rng) for _ in range(20)]
+    durations = [w.duration_s for w in wanders]
+    assert min(durations) > 1.8 and max(durations) <= MAX_GESTURE_S and np.ptp(durations) > 2
+    assert all(implausible(w) is None for w in wanders)
 
 
 def test_parse_line_units_and_garbage():

@@ -29,7 +29,7 @@ from painter import glyphs as G  # noqa: E402
 from painter.gesture import (REJECT, GestureModel, default_model, evaluate, feature_matrix, paper_protocol,  # noqa: E402
                              train_strong)
 from painter.glove import load_folder, recording_number  # noqa: E402
-from painter.glovesim import synthetic_dataset, synthetic_non_gestures  # noqa: E402
+from painter.glovesim import NON_GESTURES, synthetic_dataset, synthetic_non_gestures  # noqa: E402
 
 REAL = ROOT.parent / "shared" / "data" / "dronelight-glove" / "recordings"
 TARGETS = {"paper protocol": 0.98, "sim-to-real SKOLJ": 0.90, "one-shot + sim": 0.95,
@@ -156,8 +156,12 @@ def shipped_rows(shipped, real, seed: int) -> dict:
                     (f"left-out sim users ALL, blend < {FLUENT_BLEND}", ~high)):
         rows[name] = {"value": float(right[m].mean()), "n": int(m.sum()), "note": f"{FLUENCY_USERS} users"}
     held_all_neg = synthetic_non_gestures(400, seed=seed + 2001)
-    rows["non-gestures rejected (shipped)"] = {
-        "value": float(np.mean([lab == REJECT for lab, _ in shipped.predict(held_all_neg)])), "n": len(held_all_neg)}
+    rejected = np.array([lab == REJECT for lab, _ in shipped.predict(held_all_neg)])
+    rows["non-gestures rejected (shipped)"] = {"value": float(rejected.mean()), "n": len(held_all_neg)}
+    kinds = np.array([str(r.source).rsplit(":", 1)[-1] for r in held_all_neg])
+    for kind in NON_GESTURES:  # a shake is easy, half a letter is sometimes a letter (half an E is an F)
+        rows[f"non-gestures rejected (shipped), {kind}"] = {"value": float(rejected[kinds == kind].mean()),
+                                                            "n": int((kinds == kind).sum())}
     batch = held_all[:100]
     shipped.predict(batch[:4])
     t = time.perf_counter()
