@@ -77,7 +77,7 @@ def _recognise(source, model, out: queue.Queue, stop: threading.Event, limit) ->
                 break
             label, conf = model.predict([rec])[0]
             n += 1
-            out.put((n, str(label), float(conf), implausible(rec), None))
+            out.put((n, str(label), float(conf), implausible(rec) if label == REJECT else None, None))
             if limit is not None and n >= limit:
                 break
     except Exception as e:  # a broken source ends the session with its own message
