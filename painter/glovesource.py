@@ -132,9 +132,7 @@ class Segmenter:
             if len(self.idle) >= 10 and self.energy > max(self.on, REST_ON * self.rest):
                 self.active = True
                 for a, g in self.history:
-                    self.buf.append(a)
-                    if g is not None:
-                        self.gyro.append(g)
+                    self._keep(a, g)
                 self.history = []
             return None
         self._keep(accel, gyro)

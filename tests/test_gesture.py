@@ -10,7 +10,8 @@ from painter.errors import InputError
 from painter.gesture import (REJECT, GestureModel, default_model, evaluate, paper_features, paper_protocol,
                              train_rf, train_strong)
 from painter.glove import ImuRecording, load_folder
-from painter.glovesim import random_user, simulate_gesture, synthetic_dataset, synthetic_non_gestures
+from painter.glovesim import (random_user, simulate_gesture, simulate_non_gesture, synthetic_dataset,
+                              synthetic_non_gestures)
 
 def test_paper_features_are_window_means_of_the_smoothed_signal():
     const = np.tile([0.1, -0.2, 0.9], (57, 1))
@@ -187,8 +188,6 @@ def test_a_clasped_hand_drifting_about_for_a_few_seconds_is_not_a_gesture():
     rule of length rejects it) is not a letter, while the letters of the same simulated people are read.
     The model shipped before 2026-12-24, never shown a non-gesture longer than 2.3 s, read 65 % of them as a
     letter (arrow, Z, 7); the shipped one is trained with them."""
-    from painter.glovesim import simulate_non_gesture
-
     model = default_model()
     rng = np.random.default_rng(11)
     people = [random_user(rng) for _ in range(30)]
