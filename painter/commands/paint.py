@@ -14,12 +14,12 @@ import threading
 from pathlib import Path
 
 from ..errors import InputError
+from ..gesture import REJECT
 from ..glove import implausible
 from . import add_glove_args, emit_json, info
 from .fly import add_backend_args, make_drone
 
 SOURCES = ("serial:", "udp:", "replay:")
-REJECT = "-"
 
 
 def register(sub) -> None:
