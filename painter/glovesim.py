@@ -33,11 +33,20 @@ GRAVITY = 9.81
 FINE_HZ = 250.0
 #: Lower-case forms never used: they are another symbol's form (l = I = 1, i = I with a dot).
 _NO_LOWER = {"L", "I"}
-NON_GESTURES = ("shake", "random", "half", "still", "wander")
+NON_GESTURES = ("shake", "random", "half", "still", "wander", "tilt")
 #: A "wander" is the hand clasped and drifting about for WANDER_S seconds, shapeless: a slow meander (a
 #: smoothed random velocity, turning every 0.1-0.5 s) over 5-40 cm. The other kinds last 0.2-2.3 s, and
 #: before this kind the shipped network read 46 of 60 such wanders as a letter (arrow, Z, 7).
 WANDER_S = (2.0, 5.8)
+#: A "tilt" is the wrist turning the clasped hand while the hand stays about where it is: TILT_DEG about a
+#: random axis over TILT_S seconds, then held (or turned back). Gravity moves between the sensor's axes as
+#: in a letter, with little translation: the sensor swings on a TILT_LEVER_M lever about the axis it turns
+#: about, and the hand shifts by up to TILT_SHIFT_M meanwhile. The paper's `imu_data.csv` is 38 s of such
+#: tilts; before this kind the shipped network read 31 of 200 as a letter, 24 of them an arrow (an ICAO sign).
+TILT_S = (0.4, 3.5)
+TILT_DEG = (20.0, 90.0)
+TILT_LEVER_M = (0.03, 0.12)
+TILT_SHIFT_M = 0.06
 #: The share of people who draw at an uneven pace. For them the speed drifts over a letter by up to
 #: +-PACE_DRIFT in log speed from the middle to either end. The drift is a habit per symbol: one starts an S
 #: slowly and finishes it fast, another opens an L fast. Their speed also wanders within one gesture, with
@@ -395,8 +404,10 @@ def simulate_gesture(symbol: str, user: GloveUser, rng: np.random.Generator, kee
 
 def simulate_non_gesture(kind: str, user: GloveUser, rng: np.random.Generator, symbols=G.SYMBOLS) -> ImuRecording:
     """A clasped-hand motion that is not a symbol: 'shake', 'random' motion, 'half' a letter, 'still' hand,
-    or a long shapeless 'wander'."""
+    a long shapeless 'wander', or a 'tilt' of the wrist with the hand in its place."""
     rate = FINE_HZ
+    if kind == "tilt":
+        return _tilt(user, rng)
     if kind == "shake":
         dur = rng.uniform(0.5, 1.8)
         t = np.arange(int(dur * rate)) / rate
@@ -426,6 +437,26 @@ def simulate_non_gesture(kind: str, user: GloveUser, rng: np.random.Generator, s
         raise ValueError(f"unknown non-gesture kind {kind!r}; choose from {NON_GESTURES}")
     xyz = np.asarray(xyz)
     return _record(xyz, hand_attitude(xyz, user, rng), user, rng, None, f"synthetic:not-a-gesture:{kind}")
+
+
+def _tilt(user: GloveUser, rng: np.random.Generator, rate: float = FINE_HZ) -> ImuRecording:
+    """The 'tilt' non-gesture: the wrist turns TILT_DEG about a random axis with a minimum-jerk profile, and
+    holds the new pose or turns back; the hand shifts a little meanwhile and jitters as in 'still'."""
+    n = int(rng.uniform(*TILT_S) * rate)
+    s = np.linspace(0, 1, n)
+    min_jerk = lambda u: 10 * u**3 - 15 * u**4 + 6 * u**5  # noqa: E731
+    if rng.random() < 0.5:  # there, and held
+        profile = min_jerk(np.minimum(s / rng.uniform(0.5, 1.0), 1.0))
+    else:  # there and back
+        profile = np.sin(np.pi * s) ** 2
+    axis = rng.normal(0, 1, 3) * [1, 1, 0.5]  # a wrist mostly flexes or rolls the hand (about level axes)
+    turn = Rotation.from_rotvec(np.outer(profile * np.radians(rng.uniform(*TILT_DEG)), axis / np.linalg.norm(axis)))
+    lever, shift = rng.normal(0, 1, (2, 3))
+    lever *= rng.uniform(*TILT_LEVER_M) / np.linalg.norm(lever)
+    shift *= rng.uniform(0, TILT_SHIFT_M) / np.linalg.norm(shift)
+    jitter = gaussian_filter1d(rng.normal(0, 0.004, (n, 3)), 10, axis=0)
+    xyz = turn.apply(lever) - lever + profile[:, None] * shift + jitter  # the sensor swings about the wrist
+    return _record(xyz, turn * hand_attitude(xyz, user, rng), user, rng, None, "synthetic:not-a-gesture:tilt")
 
 
 def synthetic_dataset(symbols, users: int, per_user: int, seed: int = 0, return_users: bool = False):

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from scipy.ndimage import gaussian_filter1d
 
 from painter import glyphs as G
 from painter.errors import InputError
@@ -131,6 +132,30 @@ def test_non_gestures_have_no_label_and_shakes_are_fast():
     durations = [w.duration_s for w in wanders]
     assert min(durations) > 1.8 and max(durations) <= MAX_GESTURE_S and np.ptp(durations) > 2
     assert all(implausible(w) is None for w in wanders)
+
+
+def _turned_deg(rec) -> float:
+    """The largest angle (deg) gravity's direction in the sensor turns from where it was at the start."""
+    a = gaussian_filter1d(rec.accel, 3, axis=0)
+    d = a / np.linalg.norm(a, axis=1, keepdims=True)
+    return float(np.degrees(np.arccos(np.clip(d @ d[0], -1, 1))).max())
+
+
+def test_a_tilt_turns_gravity_between_the_axes_while_the_hand_stays_in_its_place():
+    """The 'tilt' non-gesture (the paper's imu_data.csv is 38 s of them): the wrist turns the glove tens of
+    degrees, so gravity moves between the sensor's axes as in a letter, but the hand does not travel, so the
+    magnitude of what the sensor feels stays near 1 g, unlike in a letter drawn by the same person."""
+    rng = np.random.default_rng(4)
+    people = [random_user(rng) for _ in range(20)]
+    tilts = [simulate_non_gesture("tilt", u, rng) for u in people]
+    letters = [simulate_gesture("S", u, rng) for u in people]
+    assert all(t.label is None and implausible(t) is None for t in tilts)
+    assert np.median([_turned_deg(t) for t in tilts]) > 25 and min(_turned_deg(t) for t in tilts) > 5
+
+    def spread(r):  # 5th to 95th percentile of |a|, g
+        return float(np.ptp(np.percentile(np.linalg.norm(r.accel, axis=1), [5, 95])))
+    spreads = [spread(t) for t in tilts]
+    assert np.percentile(spreads, 75) < 0.3 and np.median(spreads) < np.median([spread(r) for r in letters]) / 4
 
 
 def test_parse_line_units_and_garbage():
