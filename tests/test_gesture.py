@@ -84,7 +84,8 @@ def test_rf_learns_simulated_users_and_rejects_non_gestures(small_sets):
 
 def test_strong_model_trains_in_seconds_and_round_trips_without_pickle(small_sets, tmp_path):
     train, test, neg = small_sets
-    calibration = synthetic_dataset("SOL", users=3, per_user=2, seed=42) + synthetic_non_gestures(12, seed=43,
+    # 36 calibration gestures: with 18 the 5 % quantile is their minimum, and one odd gesture sets the threshold
+    calibration = synthetic_dataset("SOL", users=6, per_user=2, seed=42) + synthetic_non_gestures(12, seed=43,
                                                                                                  symbols="SOL")
     model = train_strong(train, negatives=neg, epochs=30, width=16, seed=0, calibration=calibration, frr=0.05)
     assert model.kind == "strong" and model.classes[-1] == REJECT
