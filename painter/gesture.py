@@ -211,9 +211,32 @@ class GestureModel:
         """The symbols this model knows (its classes without the "not a gesture" class)."""
         return [c for c in self.classes if c != REJECT]
 
+    @property
+    def mount(self) -> np.ndarray | None:
+        """The rotation (3x3) that turns this glove's sensor frame into the frame the model was trained in,
+        for a glove whose board sits otherwise on the hand (`fit_mount`; card key `glove_mount`); None for
+        the nominal glove."""
+        m = self.card.get("glove_mount")
+        return None if m is None else np.asarray(m, dtype=float)
+
     def predict_proba(self, recs) -> np.ndarray:
         """Probabilities (n, len(classes)), columns in the order of `classes`."""
         return self._proba_and_near(list(recs))[0]
+
+    def _network_proba(self, recs: list) -> np.ndarray:
+        """The estimator's probabilities, without the user's recordings taken in (`recs` already in the
+        model's sensor frame)."""
+        if self.kind != "strong":
+            return self.estimator.predict_proba(feature_matrix(recs))
+        import torch
+
+        from . import gestnet
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)  # convolutions this small: a second thread costs more than it gives
+        try:
+            return gestnet.predict_proba(self.estimator, recs)
+        finally:
+            torch.set_num_threads(threads)
 
     def _proba_and_near(self, recs: list) -> tuple[np.ndarray, np.ndarray]:
         """Class probabilities and how surely each gesture is among the user's own (`_exemplar_mix`; 0 for
@@ -221,17 +244,9 @@ class GestureModel:
         near = np.zeros(len(recs))
         if not recs:
             return np.zeros((0, len(self.classes))), near
-        if self.kind != "strong":
-            return self.estimator.predict_proba(feature_matrix(recs)), near
-        import torch
-
-        from . import gestnet
-        threads = torch.get_num_threads()
-        torch.set_num_threads(1)  # convolutions this small: a second thread costs more than it gives
-        try:
-            proba = gestnet.predict_proba(self.estimator, recs)
-        finally:
-            torch.set_num_threads(threads)
+        if self.mount is not None:
+            recs = [r.rotated(self.mount) for r in recs]
+        proba = self._network_proba(recs)
         if self.exemplars is not None:
             proba, near = self._exemplar_mix(proba, self._exemplar_distances(recs))
         return proba, near
@@ -574,6 +589,68 @@ def evaluate(model: GestureModel, recs) -> dict:
         per_class[t] = round(confusion[t].get(t, 0) / sum(confusion[t].values()), 4)
     return {"accuracy": float(np.mean([t == p for t, p in zip(truth, pred)])), "n": len(recs),
             "rejected": int(sum(p == REJECT for p in pred)), "per_class": per_class, "confusion": confusion}
+
+
+#: `fit_mount` refines the best of the 24 square mounts by turns of these sizes (deg) about each axis
+MOUNT_STEPS_DEG = (20.0, 10.0, 5.0, 2.5)
+#: the nominal mount is kept unless another reads the recordings better by this much (mean log probability
+#: of their labels, nats). A nominal glove's best turn gains 0.002-0.02 (turns about gravity's axis that
+#: the network hardly sees); a board turned 180 deg loses 2.3-2.9 nats unturned.
+MOUNT_KEEP_NATS = 0.05
+
+
+def fit_mount(model: GestureModel, recs) -> tuple[GestureModel, dict]:
+    """A copy of `model` for a glove whose board sits otherwise on the hand (turned, upside down, on its
+    side), and what was found, from the user's labelled recordings `recs` (one of each of a few symbols
+    is enough).
+
+    The mount is the rotation of the sensor frame under which the model's network gives the recorded
+    labels the highest mean log probability: the best of the 24 ways a board can sit square to the hand,
+    then refined by ever smaller turns about each axis (`MOUNT_STEPS_DEG`), unless the board as it is reads
+    them nearly as well (`MOUNT_KEEP_NATS`). The strong network sees gravity's direction only through its
+    input's gravity frame, so turns that leave the gesture's plane where it was read alike: the rotation
+    found is one of those that read best, not necessarily the board's own. The user's recordings are
+    not taken in as exemplars: a model already holding exemplars keeps them. The shipped model, trained on
+    the paper's glove, reads 0.36 of simulated users' symbols from a board turned 180 deg about its z axis."""
+    from scipy.spatial.transform import Rotation
+
+    recs = [r for r in recs if r.label is not None]
+    if not recs:
+        raise InputError("no labelled recordings to fit the glove's mount to")
+    unknown = sorted({r.label for r in recs} - set(model.symbols))
+    if unknown:
+        raise InputError(f"the model does not know {unknown}; it knows {''.join(model.symbols)}")
+    col = np.array([model.classes.index(r.label) for r in recs])
+
+    def score(rot: Rotation) -> float:
+        p = model._network_proba([r.rotated(rot.as_matrix()) for r in recs])
+        return float(np.mean(np.log(np.maximum(p[np.arange(len(recs)), col], 1e-9))))
+
+    square = Rotation.create_group("O")
+    scores = [score(square[i]) for i in range(len(square))]
+    best, best_score = square[int(np.argmax(scores))], max(scores)
+    for step in MOUNT_STEPS_DEG:
+        improved = True
+        while improved:
+            improved = False
+            for axis in np.vstack([np.eye(3), -np.eye(3)]):
+                cand = Rotation.from_rotvec(np.radians(step) * axis) * best
+                sc = score(cand)
+                if sc > best_score + 1e-6:
+                    best, best_score, improved = cand, sc, True
+    as_it_is = score(Rotation.identity())
+    if as_it_is >= best_score - MOUNT_KEEP_NATS:  # the glove sits as the model's did
+        best, best_score = Rotation.identity(), as_it_is
+    card = {k: v for k, v in model.card.items() if k not in ("glove_mount", "glove_mount_fit")}
+    card["glove_mount"] = np.round(best.as_matrix(), 6).tolist()
+    card["glove_mount_fit"] = {"recordings": len(recs), "symbols": sorted({r.label for r in recs}),
+                               "mean_log_p": round(best_score, 4), "mean_log_p_as_it_is": round(as_it_is, 4)}
+    fitted = GestureModel(model.estimator, model.classes, model.threshold, card, model.kind)
+    fitted.exemplars = model.exemplars
+    return fitted, {"glove_mount": card["glove_mount"], "angle_deg": round(float(np.degrees(best.magnitude())), 1),
+                    "rotvec_deg": np.round(np.degrees(best.as_rotvec()), 1).tolist(), "n": len(recs),
+                    "accuracy_before": evaluate(model, recs)["accuracy"],
+                    "accuracy_after": evaluate(fitted, recs)["accuracy"]}
 
 
 def default_model() -> GestureModel:

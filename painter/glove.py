@@ -9,7 +9,7 @@ from __future__ import annotations
 import io
 import json
 import re
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -95,6 +95,14 @@ class ImuRecording:
         label = d.get("label")
         return cls(accel=accel, rate_hz=rate, gyro=gyro, label=None if label is None else str(label),
                    source=str(d.get("source") or source))
+
+    def rotated(self, matrix) -> "ImuRecording":
+        """The same recording seen in another sensor frame: every sample (accel, gyro) multiplied by the 3x3
+        rotation `matrix` (new = matrix @ old). How a glove whose board sits otherwise on the hand is read
+        as the nominal one (`GestureModel.mount`)."""
+        m = np.asarray(matrix, dtype=float)
+        return replace(self, accel=self.accel @ m.T, gyro=None if self.gyro is None else self.gyro @ m.T,
+                       extra=dict(self.extra))
 
     def save(self, path) -> Path:
         return atomic_write_text(path, json.dumps(self.to_json()))

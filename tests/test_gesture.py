@@ -199,6 +199,60 @@ def test_a_clasped_hand_drifting_about_for_a_few_seconds_is_not_a_gesture():
     assert np.mean([lab == r.label for (lab, _), r in zip(model.predict(letters), letters)]) >= 0.9
 
 
+def _turned_board(user, rpy_deg):
+    """The same person wearing a glove whose board sits turned by `rpy_deg` from the paper's."""
+    import dataclasses
+    return dataclasses.replace(user, mount_rpy_deg=tuple(np.add(user.mount_rpy_deg, rpy_deg)))
+
+
+def test_a_glove_whose_board_sits_turned_is_read_once_its_mount_is_fitted_from_a_few_recordings(tmp_path, capsys):
+    """A glove built with its board turned 180 deg (or upside down, or at a slant) is what an open design
+    gets. The shipped model reads such a glove's letters as other letters; `gesture mount` finds, from one
+    recording each of SOHELP, the turn that reads them, and the model it writes reads the user's other
+    gestures as the nominal glove's are read. The recordings and the model's weights are not changed."""
+    from painter.glove import write_recording
+    from reader.cli import main
+
+    rng = np.random.default_rng(21)
+    fit_dir, test = tmp_path / "mine", []
+    fit_dir.mkdir()
+    for i, rpy in enumerate([(0, 0, 180), (180, 0, 0), (30, -20, 130)]):
+        user = _turned_board(random_user(rng), rpy)
+        (fit_dir / str(i)).mkdir()
+        for s in "SOHELP":
+            write_recording(fit_dir / str(i) / f"{s}_1.csv", simulate_gesture(s, user, rng))
+        test.append([simulate_gesture(s, user, rng) for s in G.SYMBOLS])
+    shipped = default_model()
+    for i, recs in enumerate(test):
+        assert evaluate(shipped, recs)["accuracy"] < 0.8
+        out = tmp_path / f"m{i}.safetensors"
+        assert main(["gesture", "mount", "--data", str(fit_dir / str(i)), "--out", str(out), "--json"]) == 0
+        res = json.loads(capsys.readouterr().out)
+        assert res["accuracy_after"] == 1.0 and res["accuracy_after"] > res["accuracy_before"] and res["angle_deg"] > 20
+        fitted = GestureModel.load(out)
+        assert np.allclose(fitted.mount, res["glove_mount"]) and fitted.threshold == shipped.threshold
+        assert evaluate(fitted, recs)["accuracy"] >= 0.9
+    rc = main(["gesture", "mount", "--data", str(tmp_path / "nothing"), "--out", str(tmp_path / "x.safetensors")])
+    assert rc == 2 and len(capsys.readouterr().err.strip().splitlines()) == 1 and not (tmp_path / "x.safetensors").exists()
+
+
+def test_a_glove_that_sits_as_the_papers_keeps_its_mount():
+    """Fitting the mount of a nominal glove changes nothing: the board as it is reads the recordings as well
+    as any turn (`MOUNT_KEEP_NATS`), so no rotation is stored and predictions are the same."""
+    from painter.gesture import fit_mount
+
+    rng = np.random.default_rng(22)
+    shipped = default_model()
+    for _ in range(3):
+        user = random_user(rng)
+        fitted, res = fit_mount(shipped, [simulate_gesture(s, user, rng) for s in "SOHELP"])
+        assert res["angle_deg"] == 0 and np.allclose(fitted.mount, np.eye(3))
+        recs = [simulate_gesture(s, user, rng) for s in "KXVNY"]
+        assert fitted.predict(recs) == shipped.predict(recs)
+    with pytest.raises(InputError, match="does not know"):
+        fit_mount(shipped, [ImuRecording(accel=np.ones((40, 3)), label="%")])
+
+
 def test_cli_synth_train_eval_classify(tmp_path, capsys):
     from reader.cli import main  # in-process: one torch import for all the commands
 

@@ -11,10 +11,12 @@ neighbour baseline on the 30 paper features; a letter recorded once among letter
 (S, K, O, L in turn: what the shipped model knows of J); accuracy on simulated users left out of training (SKOLJ, and
 all symbols with the shipped model, and for all symbols split by how fluently the user joins movements,
 160 other users); rejection of simulated non-gestures and false rejections of real
-letters; milliseconds per gesture. Timings on a shared machine are inflated. The sim-to-real row moves by
+letters; gloves whose board sits at a random orientation, before and after `gesture mount`; milliseconds per
+gesture. Timings on a shared machine are inflated. The sim-to-real row moves by
 about 0.1 from seed to seed; to tell whether a change helps it, use `tools/bench_sim_to_real.py` (20 seeds).
 """
 import argparse
+import dataclasses
 import json
 import sys
 import time
@@ -26,10 +28,11 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from painter import glyphs as G  # noqa: E402
-from painter.gesture import (REJECT, GestureModel, default_model, evaluate, feature_matrix, paper_protocol,  # noqa: E402
-                             train_strong)
+from painter.gesture import (REJECT, GestureModel, default_model, evaluate, feature_matrix, fit_mount,  # noqa: E402
+                             paper_protocol, train_strong)
 from painter.glove import load_folder, recording_number  # noqa: E402
-from painter.glovesim import NON_GESTURES, synthetic_dataset, synthetic_non_gestures  # noqa: E402
+from painter.glovesim import (NON_GESTURES, random_user, simulate_gesture, synthetic_dataset,  # noqa: E402
+                              synthetic_non_gestures)
 
 REAL = ROOT.parent / "shared" / "data" / "dronelight-glove" / "recordings"
 TARGETS = {"paper protocol": 0.98, "sim-to-real SKOLJ": 0.90, "one-shot + sim": 0.95,
@@ -137,6 +140,28 @@ def _mean_rows(runs: list[dict]) -> dict:
 FLUENCY_USERS, FLUENT_BLEND = 160, 0.45
 
 
+def mount_rows(shipped, seed: int, users: int = 20, fit_symbols: str = "SOHELP") -> dict:
+    """Gloves whose board sits at a random orientation on the hand (uniform over all rotations): every
+    symbol of each user read by the shipped model as it is, and after `gesture mount` on one recording each
+    of `fit_symbols` by the same user."""
+    from scipy.spatial.transform import Rotation
+
+    rng = np.random.default_rng(seed + 2003)
+    before, after = [], []
+    for _ in range(users):
+        user = random_user(rng)
+        board = Rotation.random(random_state=rng) * Rotation.from_euler("xyz", user.mount_rpy_deg, degrees=True)
+        user = dataclasses.replace(user, mount_rpy_deg=tuple(board.as_euler("xyz", degrees=True)))
+        fitted, _ = fit_mount(shipped, [simulate_gesture(s, user, rng) for s in fit_symbols])
+        test = [simulate_gesture(s, user, rng) for s in G.SYMBOLS]
+        before.append(evaluate(shipped, test)["accuracy"])
+        after.append(evaluate(fitted, test)["accuracy"])
+    n = users * len(G.SYMBOLS)
+    return {"board at a random orientation, as it is": {"value": float(np.mean(before)), "n": n},
+            f"board at a random orientation, mount fitted on {fit_symbols}": {"value": float(np.mean(after)), "n": n,
+                                                                           "note": f"{users} users"}}
+
+
 def shipped_rows(shipped, real, seed: int) -> dict:
     """The shipped model (all symbols) on 40 simulated users left out of training (1520 gestures) and 400
     non-gestures, on the shared real recordings (which it was trained on), and its speed."""
@@ -162,6 +187,7 @@ def shipped_rows(shipped, real, seed: int) -> dict:
     for kind in NON_GESTURES:  # a shake is easy, half a letter is sometimes a letter (half an E is an F)
         rows[f"non-gestures rejected (shipped), {kind}"] = {"value": float(rejected[kinds == kind].mean()),
                                                             "n": int((kinds == kind).sum())}
+    rows.update(mount_rows(shipped, seed))
     batch = held_all[:100]
     shipped.predict(batch[:4])
     t = time.perf_counter()

@@ -97,6 +97,17 @@ def register(sub) -> None:
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_eval)
 
+    p = gs.add_parser("mount", help="fit a model to a glove whose board sits otherwise on the hand (turned, "
+                                    "upside down): from a few of your labelled recordings, no training")
+    p.add_argument("--model", type=Path, default=None,
+                   help="a model trained on the simulated glove (default: the shipped one)")
+    p.add_argument("--data", required=True, type=Path,
+                   help="your recordings (<letter>_<n>.csv, e.g. from `gesture record`): one each of a few symbols")
+    p.add_argument("--out", required=True, type=Path,
+                   help="the model with the glove's mount in its card; use it with --model")
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=cmd_mount)
+
     p = gs.add_parser("record", help="record your own gestures from a live glove, in the paper's file format")
     p.add_argument("--glove", required=True, metavar="SOURCE",
                    help="serial:/dev/ttyUSB0[?baud=115200], udp:127.0.0.1:5005 or replay:PATH (a replayed "
@@ -312,6 +323,22 @@ def cmd_eval(args) -> int:
     res = evaluate(model, load_folder(args.data))
     emit_json(res) if args.json else info(f"accuracy {res['accuracy']:.3f} on {res['n']} gestures, "
                                           f"{res['rejected']} rejected")
+    return 0
+
+
+def cmd_mount(args) -> int:
+    from ..gesture import fit_mount
+    from ..glove import load_folder
+
+    fitted, res = fit_mount(_model(args.model), load_folder(args.data))
+    fitted.save(args.out)
+    res["out"] = str(args.out)
+    if args.json:
+        emit_json(res)
+    else:
+        how = "as the model's" if res["angle_deg"] == 0 else f"turned {res['angle_deg']:g} deg"
+        info(f"glove board sits {how}; your {res['n']} recordings read {res['accuracy_before']:.2f} -> "
+             f"{res['accuracy_after']:.2f}; model -> {args.out}")
     return 0
 
 
