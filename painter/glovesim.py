@@ -177,13 +177,17 @@ def _split_at_corners(p: np.ndarray, max_turn_deg: float = 55.0) -> list[np.ndar
     return [p[a:b + 1] for a, b in zip(bounds, bounds[1:]) if b > a]
 
 
+def _min_jerk_course(tau: np.ndarray) -> np.ndarray:
+    """The minimum-jerk time course (Flash & Hogan): the share of the way done at time share `tau` (0..1)."""
+    return 10 * tau**3 - 15 * tau**4 + 6 * tau**5
+
+
 def _min_jerk(points: np.ndarray, duration: float, rate: float) -> np.ndarray:
     """Travel along `points` with the minimum-jerk time course (rest to rest): straight moves."""
     seg = np.linalg.norm(np.diff(points, axis=0), axis=1)
     s = np.concatenate([[0], np.cumsum(seg)])
     n = max(2, int(round(duration * rate)))
-    tau = np.linspace(0, 1, n)
-    u = (10 * tau**3 - 15 * tau**4 + 6 * tau**5) * s[-1]
+    u = _min_jerk_course(np.linspace(0, 1, n)) * s[-1]
     return np.column_stack([np.interp(u, s, points[:, k]) for k in range(points.shape[1])])
 
 
@@ -444,9 +448,8 @@ def _tilt(user: GloveUser, rng: np.random.Generator, rate: float = FINE_HZ) -> I
     holds the new pose or turns back; the hand shifts a little meanwhile and jitters as in 'still'."""
     n = int(rng.uniform(*TILT_S) * rate)
     s = np.linspace(0, 1, n)
-    min_jerk = lambda u: 10 * u**3 - 15 * u**4 + 6 * u**5  # noqa: E731
     if rng.random() < 0.5:  # there, and held
-        profile = min_jerk(np.minimum(s / rng.uniform(0.5, 1.0), 1.0))
+        profile = _min_jerk_course(np.minimum(s / rng.uniform(0.5, 1.0), 1.0))
     else:  # there and back
         profile = np.sin(np.pi * s) ** 2
     axis = rng.normal(0, 1, 3) * [1, 1, 0.5]  # a wrist mostly flexes or rolls the hand (about level axes)
