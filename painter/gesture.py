@@ -594,9 +594,10 @@ def evaluate(model: GestureModel, recs) -> dict:
 #: `fit_mount` refines the best of the 24 square mounts by turns of these sizes (deg) about each axis
 MOUNT_STEPS_DEG = (20.0, 10.0, 5.0, 2.5)
 #: the nominal mount is kept unless another reads the recordings better by this much (mean log probability
-#: of their labels, nats). A nominal glove's best turn gains 0.002-0.02 (turns about gravity's axis that
-#: the network hardly sees); a board turned 180 deg loses 2.3-2.9 nats unturned.
-MOUNT_KEEP_NATS = 0.05
+#: of their labels, nats). On one recording each of SOHELP by 30 simulated users of the nominal glove, the
+#: best turn gained 0-0.16 (one 0.47); of 30 boards at random orientations, those that read worse than 0.93
+#: as they were gained 0.57-4.2, the others at most 0.11 (they read as well unturned).
+MOUNT_KEEP_NATS = 0.25
 
 
 def fit_mount(model: GestureModel, recs) -> tuple[GestureModel, dict]:
