@@ -199,6 +199,20 @@ def test_a_clasped_hand_drifting_about_for_a_few_seconds_is_not_a_gesture():
     assert np.mean([lab == r.label for (lab, _), r in zip(model.predict(letters), letters)]) >= 0.9
 
 
+def test_a_wrist_tilted_with_the_hand_in_its_place_is_not_a_gesture():
+    """A tilt (the wrist turns the glove 20-90 deg, the hand stays about where it is: the paper's
+    imu_data.csv is 38 s of them) moves gravity between the sensor's axes as a letter does. The model shipped
+    before the simulator had tilts read a quarter of them as a letter, mostly arrow (an ICAO sign); the
+    shipped one is trained with them, and still reads the same people's letters."""
+    model = default_model()
+    rng = np.random.default_rng(12)
+    people = [random_user(rng) for _ in range(40)]
+    tilts = [simulate_non_gesture("tilt", user, rng) for user in people]
+    assert np.mean([lab == REJECT for lab, _ in model.predict(tilts)]) >= 0.9
+    letters = [simulate_gesture(s, user, rng) for user in people[:10] for s in "SOHELP"]
+    assert np.mean([lab == r.label for (lab, _), r in zip(model.predict(letters), letters)]) >= 0.9
+
+
 def _turned_board(user, rpy_deg):
     """The same person wearing a glove whose board sits turned by `rpy_deg` from the paper's."""
     import dataclasses
