@@ -612,7 +612,7 @@ def fit_mount(model: GestureModel, recs) -> tuple[GestureModel, dict]:
     input's gravity frame, so turns that leave the gesture's plane where it was read alike: the rotation
     found is one of those that read best, not necessarily the board's own. The user's recordings are
     not taken in as exemplars: a model already holding exemplars keeps them. The shipped model, trained on
-    the paper's glove, reads 0.36 of simulated users' symbols from a board turned 180 deg about its z axis."""
+    the paper's glove, reads 0.35 of simulated users' symbols from a board turned 180 deg about its z axis."""
     from scipy.spatial.transform import Rotation
 
     recs = [r for r in recs if r.label is not None]
