@@ -250,6 +250,33 @@ def test_a_glove_whose_board_sits_turned_is_read_once_its_mount_is_fitted_from_a
     assert rc == 2 and len(capsys.readouterr().err.strip().splitlines()) == 1 and not (tmp_path / "x.safetensors").exists()
 
 
+def test_record_reads_back_what_was_drawn_and_names_gesture_mount_when_the_glove_reads_as_other_letters(
+        tmp_path, capsys):
+    """After recording, `gesture record` says how the model reads each new recording. A glove whose board is
+    turned 180 deg reads as other letters, and the user is pointed to `gesture mount`; a nominal glove is
+    read as drawn and nothing is suggested."""
+    from painter.glove import write_recording
+    from reader.cli import main
+
+    rng = np.random.default_rng(23)
+    for rpy, hint in (((0, 0, 180), True), ((0, 0, 0), False)):
+        user = _turned_board(random_user(rng), rpy)
+        src, out = tmp_path / f"glove{rpy[2]}", tmp_path / f"mine{rpy[2]}"
+        src.mkdir()
+        for s in "EHLOPS":  # a replayed folder comes in name order
+            write_recording(src / f"{s}_1.csv", simulate_gesture(s, user, rng))
+        assert main(["gesture", "record", "--glove", f"replay:{src}", "--letters", "EHLOPS", "--out", str(out),
+                     "--json"]) == 0
+        captured = capsys.readouterr()
+        read = json.loads(captured.out.strip().splitlines()[-1])["read_as"]
+        right = sum(r == s for r, s in zip(read, "EHLOPS"))
+        assert len(read) == 6 and (right < 3 if hint else right >= 5)
+        assert ("gesture mount --data" in captured.err) == hint
+    rc = main(["gesture", "record", "--glove", f"replay:{src}", "--letters", "S", "--out", str(tmp_path / "none"),
+               "--model", str(tmp_path / "missing.safetensors")])
+    assert rc == 2 and not (tmp_path / "none").exists()
+
+
 def test_a_glove_that_sits_as_the_papers_keeps_its_mount():
     """Fitting the mount of a nominal glove changes nothing: the board as it is reads the recordings as well
     as any turn (`MOUNT_KEEP_NATS`), so no rotation is stored and predictions are the same."""

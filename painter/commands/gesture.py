@@ -118,6 +118,8 @@ def register(sub) -> None:
     add_glove_args(p)
     p.add_argument("--idle-timeout", type=float, default=60.0,
                    help="give up when the glove is silent this many seconds (default 60)")
+    p.add_argument("--model", type=Path, default=None,
+                   help="the model that reads back what was recorded (default: the shipped one)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=cmd_record)
 
@@ -358,8 +360,9 @@ def cmd_record(args) -> int:
     if not args.idle_timeout > 0:
         raise InputError(f"--idle-timeout must be > 0 s, got {args.idle_timeout:g}")
     symbols = _letters(args.letters)
+    model = _model(args.model)  # before the glove: a bad model file changes nothing
     todo = [s for s in symbols for _ in range(args.times)]
-    saved = []
+    saved, kept = [], []
     with open_glove(args.glove, units=args.units, flex_threshold=args.flex_threshold,
                     idle_timeout_s=args.idle_timeout, warn=info) as glove:
         created = not args.out.exists()
@@ -376,11 +379,14 @@ def cmd_record(args) -> int:
             path = args.out / f"{sym}_{_next_number(args.out, sym)}.csv"
             write_recording(path, rec)
             saved.append(str(path))
+            kept.append(rec)
             info(f"  saved {path} ({len(rec)} samples, {len(rec) / rec.rate_hz:.2f} s)")
         stats = dict(glove.stats)
     missing = todo[len(saved):]
+    read_as = _read_back(model, kept, todo[:len(kept)], args.out) if kept else []
     if args.json:
-        emit_json({"recorded": saved, "missing": missing, "garbled_lines": stats.get("garbled", 0)})
+        emit_json({"recorded": saved, "missing": missing, "garbled_lines": stats.get("garbled", 0),
+                   "read_as": read_as})
     if missing:
         garbled = stats.get("garbled", 0)
         why = f" after {garbled} garbled line{'s' * (garbled != 1)}" if garbled else ""
@@ -390,6 +396,18 @@ def cmd_record(args) -> int:
               f"({''.join(missing)})", file=sys.stderr)
         return 1
     return 0
+
+
+def _read_back(model, recs, drawn: list[str], folder: Path) -> list[str]:
+    """How the model reads what was just recorded (`-` rejected), said on stderr; when it reads fewer than
+    half of them as drawn, the glove may be built otherwise than the paper's: `gesture mount` is named."""
+    read = [lab for lab, _ in model.predict(recs)]
+    right = sum(r == d for r, d in zip(read, drawn))
+    info(f"read back by the model: {' '.join(read)} ({right} of {len(read)} as drawn)")
+    if len(read) >= 2 and right < len(read) / 2:
+        info(f"  if your glove's board sits otherwise than the paper's (turned, upside down): "
+             f"dronelight gesture mount --data {folder} --out my-glove.safetensors, then use --model my-glove.safetensors")
+    return read
 
 
 def cmd_classify(args) -> int:
