@@ -621,6 +621,8 @@ def fit_mount(model: GestureModel, recs) -> tuple[GestureModel, dict]:
     unknown = sorted({r.label for r in recs} - set(model.symbols))
     if unknown:
         raise InputError(f"the model does not know {unknown}; it knows {''.join(model.symbols)}")
+    if len({r.label for r in recs}) < 2:  # many turns read one symbol well: they would not tell the mount
+        raise InputError("fitting a glove's mount needs recordings of at least two different symbols")
     col = np.array([model.classes.index(r.label) for r in recs])
 
     def score(rot: Rotation) -> float:

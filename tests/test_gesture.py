@@ -292,6 +292,8 @@ def test_a_glove_that_sits_as_the_papers_keeps_its_mount():
         assert fitted.predict(recs) == shipped.predict(recs)
     with pytest.raises(InputError, match="does not know"):
         fit_mount(shipped, [ImuRecording(accel=np.ones((40, 3)), label="%")])
+    with pytest.raises(InputError, match="two different symbols"):
+        fit_mount(shipped, [simulate_gesture("S", user, rng) for _ in range(3)])
 
 
 def test_cli_synth_train_eval_classify(tmp_path, capsys):
