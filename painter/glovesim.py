@@ -410,8 +410,7 @@ def simulate_non_gesture(kind: str, user: GloveUser, rng: np.random.Generator, s
     """A clasped-hand motion that is not a symbol: 'shake', 'random' motion, 'half' a letter, 'still' hand,
     a long shapeless 'wander', or a 'tilt' of the wrist with the hand in its place."""
     rate = FINE_HZ
-    if kind == "tilt":
-        return _tilt(user, rng)
+    turn = None  # a turn of the whole hand on top of its attitude (a tilt)
     if kind == "shake":
         dur = rng.uniform(0.5, 1.8)
         t = np.arange(int(dur * rate)) / rate
@@ -429,7 +428,7 @@ def simulate_non_gesture(kind: str, user: GloveUser, rng: np.random.Generator, s
         keep = rng.uniform(0.3, 0.6)
         xyz = full[: max(int(keep * len(full)), 20)] if rng.random() < 0.7 else full[-max(int(keep * len(full)), 20):]
     elif kind == "still":
-        xyz = gaussian_filter1d(rng.normal(0, 0.004, (int(rng.uniform(0.6, 1.6) * rate), 3)), 10, axis=0)
+        xyz = _still_hand(int(rng.uniform(0.6, 1.6) * rate), rng)
     elif kind == "wander":
         v = gaussian_filter1d(rng.normal(0, 1, (int(rng.uniform(*WANDER_S) * rate), 3)),
                               rate * rng.uniform(0.1, 0.5), axis=0)
@@ -437,15 +436,26 @@ def simulate_non_gesture(kind: str, user: GloveUser, rng: np.random.Generator, s
         xyz -= xyz[0]
         xyz *= rng.uniform(0.05, 0.4) / max(float(np.ptp(xyz, axis=0).max()), 1e-9)
         xyz[:, 1] *= rng.uniform(0.1, 0.6)  # mostly in the plane the hand draws in (x right, z up)
+    elif kind == "tilt":
+        xyz, turn = _tilt(rng, rate)
     else:
         raise ValueError(f"unknown non-gesture kind {kind!r}; choose from {NON_GESTURES}")
     xyz = np.asarray(xyz)
-    return _record(xyz, hand_attitude(xyz, user, rng), user, rng, None, f"synthetic:not-a-gesture:{kind}")
+    attitude = hand_attitude(xyz, user, rng)
+    if turn is not None:
+        attitude = turn * attitude
+    return _record(xyz, attitude, user, rng, None, f"synthetic:not-a-gesture:{kind}")
 
 
-def _tilt(user: GloveUser, rng: np.random.Generator, rate: float = FINE_HZ) -> ImuRecording:
-    """The 'tilt' non-gesture: the wrist turns TILT_DEG about a random axis with a minimum-jerk profile, and
-    holds the new pose or turns back; the hand shifts a little meanwhile and jitters as in 'still'."""
+def _still_hand(n: int, rng: np.random.Generator) -> np.ndarray:
+    """`n` samples (FINE_HZ) of a clasped hand held still: millimetres of smooth jitter about its place."""
+    return gaussian_filter1d(rng.normal(0, 0.004, (n, 3)), 10, axis=0)
+
+
+def _tilt(rng: np.random.Generator, rate: float = FINE_HZ):
+    """The 'tilt' non-gesture's path and turn: the wrist turns TILT_DEG about a random axis with a
+    minimum-jerk profile, and holds the new pose or turns back; the hand shifts a little meanwhile and
+    jitters as a still hand does."""
     n = int(rng.uniform(*TILT_S) * rate)
     s = np.linspace(0, 1, n)
     if rng.random() < 0.5:  # there, and held
@@ -457,9 +467,8 @@ def _tilt(user: GloveUser, rng: np.random.Generator, rate: float = FINE_HZ) -> I
     lever, shift = rng.normal(0, 1, (2, 3))
     lever *= rng.uniform(*TILT_LEVER_M) / np.linalg.norm(lever)
     shift *= rng.uniform(0, TILT_SHIFT_M) / np.linalg.norm(shift)
-    jitter = gaussian_filter1d(rng.normal(0, 0.004, (n, 3)), 10, axis=0)
-    xyz = turn.apply(lever) - lever + profile[:, None] * shift + jitter  # the sensor swings about the wrist
-    return _record(xyz, turn * hand_attitude(xyz, user, rng), user, rng, None, "synthetic:not-a-gesture:tilt")
+    xyz = turn.apply(lever) - lever + profile[:, None] * shift + _still_hand(n, rng)  # swings about the wrist
+    return xyz, turn
 
 
 def synthetic_dataset(symbols, users: int, per_user: int, seed: int = 0, return_users: bool = False):
