@@ -244,8 +244,9 @@ class GestureModel:
         near = np.zeros(len(recs))
         if not recs:
             return np.zeros((0, len(self.classes))), near
-        if self.mount is not None:
-            recs = [r.rotated(self.mount) for r in recs]
+        mount = self.mount
+        if mount is not None:
+            recs = [r.rotated(mount) for r in recs]
         proba = self._network_proba(recs)
         if self.exemplars is not None:
             proba, near = self._exemplar_mix(proba, self._exemplar_distances(recs))
