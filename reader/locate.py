@@ -23,17 +23,27 @@ SEED_K = 2.0  # ... a piece of light must somewhere be this many times brighter 
 BLOB_FILL = 0.6  # a piece of light that fills this much of its box, and is about as wide as tall, is a lamp
 BLOB_WEIGHT, STRAIGHT_WEIGHT = 0.25, 0.35  # how much a lamp's, a straight line's light counts for the seed
 JOIN_PEAK = 0.35  # a piece near the symbol joins it only if at least this fraction of its brightness
+BG_SHRINK, BG_CELLS, BG_OPEN = 8, 120, 5  # the background: shrunk 8x (or to ~120 cells a side), opened 5x5
 
 
 def foreground(img: np.ndarray) -> np.ndarray:
-    """Grayscale light above a smooth local background (float32, 0..1)."""
+    """Grayscale light above a smooth local background (float32, 0..1).
+
+    The background is the image shrunk `BG_SHRINK` times (more for a large image: its side over
+    `BG_CELLS`), opened (any light narrower than `BG_OPEN` shrunk pixels is taken out of it) and
+    median-filtered. Without the opening, a bold trail (a near camera, a large LED, bloom) filled the median's
+    window and was subtracted from itself: an 18 px stroke kept a third of its light in its middle, and the
+    reader saw the letter's outline (docs/notes/reader.md, "Bold trails")."""
     gray = img if img.ndim == 2 else img.max(axis=2)
     gray = gray.astype(np.float32) / 255.0 if gray.dtype == np.uint8 else gray.astype(np.float32)
     h, w = gray.shape
     if min(h, w) < 24:
         return gray
-    small = cv2.resize(gray, (max(3, w // 8), max(3, h // 8)), interpolation=cv2.INTER_AREA)
-    med = cv2.medianBlur((np.clip(small, 0, 1) * 255).astype(np.uint8), 5).astype(np.float32) / 255.0
+    f = max(BG_SHRINK, max(h, w) // BG_CELLS)
+    small = cv2.resize(gray, (max(3, w // f), max(3, h // f)), interpolation=cv2.INTER_AREA)
+    small = cv2.morphologyEx((np.clip(small, 0, 1) * 255).astype(np.uint8), cv2.MORPH_OPEN,
+                             np.ones((BG_OPEN, BG_OPEN), np.uint8))
+    med = cv2.medianBlur(small, 5).astype(np.float32) / 255.0
     bg = cv2.resize(med, (w, h), interpolation=cv2.INTER_LINEAR)
     return np.clip(gray - bg, 0, 1)
 

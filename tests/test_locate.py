@@ -158,3 +158,21 @@ def test_an_all_lit_or_tiny_image_is_read_as_nothing_painted(shape):
     from reader.cnn import NONE, default_reader
 
     assert default_reader().read(np.full(shape, 255, np.uint8)).symbol == NONE
+
+
+def test_a_bold_trail_keeps_its_light_across_its_strokes():
+    """A near camera, a large LED or bloom paints strokes 15-30 px wide. The background must not take them in:
+    the median background alone kept a third of an 18 px stroke's light in its middle, and the reader saw the
+    letter's outline."""
+    for (h, w), width, size in (((540, 960), 18, 160), ((1080, 1920), 30, 480)):
+        img = _sky(h, w)
+        mask = np.zeros((h, w), np.uint8)
+        pts = _paint_s(mask, x0=w // 3, y0=h // 6, size=size)
+        cv2.polylines(mask, [pts.reshape(-1, 1, 2)], False, 255, width)
+        img[mask > 0] = 230
+        inner = cv2.erode(mask, np.ones((width // 2, width // 2), np.uint8)) > 0  # the strokes' middles
+        lit = (230 - 12) / 255
+        assert L.foreground(img)[inner].mean() > 0.9 * lit, (h, w)
+        x, y, bw, bh = L.locate(img)
+        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        assert x <= lo[0] and y <= lo[1] and x + bw >= hi[0] and y + bh >= hi[1]
