@@ -13,10 +13,10 @@ from painter.errors import InputError
 from painter.fileio import read_json
 
 from .camera import Camera
-from .render import MAX_SHAKE_PX, SCENES
+from .render import MAX_LED_SIZE_M, MAX_SHAKE_PX, SCENES
 
 _RANGES = ("distance_m", "yaw_deg", "pitch_deg", "roll_deg", "shake_px", "hfov_deg", "fps", "noise", "wind_mps",
-           "distractors", "letter_height_m")
+           "distractors", "letter_height_m", "led_size_m")
 
 
 @dataclass(frozen=True)
@@ -26,6 +26,7 @@ class Conditions:
     pitch_deg: tuple = (-5.0, 15.0)     # camera below (positive: looking up) the letter's centre
     roll_deg: tuple = (0.0, 0.0)        # camera not set level: turned about its optical axis, clockwise
     shake_px: tuple = (0.0, 0.0)        # camera shake: rms sway of the view per axis, pixels (mast in gusts, hand)
+    led_size_m: tuple = (0.0, 0.0)      # the painting light's size (0: a point; a Crazyflie LED ring ~0.05 m)
     hfov_deg: tuple = (50.0, 70.0)
     fps: tuple = (25.0, 30.0)
     noise: tuple = (2.0, 4.0)           # read-noise standard deviation, in 8-bit levels
@@ -61,6 +62,8 @@ class Conditions:
                     raise InputError(f"{source}: {k} must be >= 0")
                 if k == "shake_px" and hi > MAX_SHAKE_PX:
                     raise InputError(f"{source}: shake_px must be at most {MAX_SHAKE_PX:g}")
+                if k == "led_size_m" and not 0 <= lo <= hi <= MAX_LED_SIZE_M:
+                    raise InputError(f"{source}: led_size_m must be within 0..{MAX_LED_SIZE_M:g}")
                 if k == "roll_deg" and not -180 <= lo <= hi <= 180:
                     raise InputError(f"{source}: roll_deg must be within -180..180")
                 kw[k] = (lo, hi)
@@ -103,6 +106,7 @@ class Conditions:
         # (drawn only when asked for: the trials of a seed stay those of conditions without it)
         roll = u("roll_deg") if self.roll_deg != (0.0, 0.0) else 0.0
         shake = u("shake_px") if self.shake_px != (0.0, 0.0) else 0.0
+        led_size = u("led_size_m") if self.led_size_m != (0.0, 0.0) else 0.0
         cam = Camera(width=self.width, height=self.height, hfov_deg=hfov, position=tuple(pos),
                      look_at=tuple(target), fps=fps, shutter_s=1 / fps, roll_deg=roll)
         lo, hi = self.distractors
@@ -110,4 +114,4 @@ class Conditions:
                 "distractors": int(rng.integers(int(lo), int(hi) + 1)),
                 "letter_height_m": u("letter_height_m"),
                 "scene": self.scene[int(rng.integers(len(self.scene)))], "station_threshold": self.station_threshold,
-                "shake_px": shake}
+                "shake_px": shake, "led_size_m": led_size}

@@ -30,6 +30,7 @@ SATURATION = 255.0
 _CORE_PX = 1.2  # half-width of the LED's image core (optics + pixel footprint)
 _BLOCK = 16  # codec block alignment of the regions that are re-compressed
 MAX_SHAKE_PX = 200.0  # camera shake, rms pixels: beyond this the view leaves the frame
+MAX_LED_SIZE_M = 0.5  # the painting light's size: a light bar half a metre long paints no 1 m letter
 
 
 # --- the still scene and the sensor ---------------------------------------------------------------------
@@ -269,7 +270,8 @@ def render_frames(log: FlightLog, cam: Camera | None = None, *, scene: str = "ni
                   seed: int = 0, noise: float = 2.5, gain: float = 1.0, shot: float = 0.4,
                   hot_pixels: float = 40.0, led: float = 900.0, moon: bool | None = None, stars: float = 1.0,
                   distractor_kinds=DISTRACTOR_KINDS, codec_quality: int | None = 85, bank: int = 6,
-                  start_s: float | None = None, end_s: float | None = None, shake_px: float = 0.0):
+                  start_s: float | None = None, end_s: float | None = None, shake_px: float = 0.0,
+                  led_size_m: float = 0.0):
     """Yield the video frames of `log` as seen by `cam` (HxWx3 uint8 BGR, a new array each frame).
 
     noise: read noise (8-bit units at gain 1); gain: sensor gain (brightens signal and noise); shot: shot
@@ -277,15 +279,18 @@ def render_frames(log: FlightLog, cam: Camera | None = None, *, scene: str = "ni
     exposure (255 = saturated); moon: moon glow (None = the scene's default); stars: star density factor;
     codec_quality: JPEG-like compression of every frame (None = none; a video file adds its own);
     distractor_kinds: which distractors to cycle through; bank: how many background frames to draw;
-    shake_px: camera shake, the rms sway of the view in pixels along each axis (`camera_shake`).
+    shake_px: camera shake, the rms sway of the view in pixels along each axis (`camera_shake`);
+    led_size_m: the painting light's size (a Crazyflie's LED ring is ~0.05 m across, a light bar longer): its
+    image core is as wide as that at its distance, or `_CORE_PX` at the least (0: a point source).
     Frame i shows the exposure that ends at start_s + i / fps.
     """
     cam = cam or Camera()
     if scene not in SCENES:
         raise InputError(f"scene must be one of {', '.join(SCENES)}, got {scene!r}")
-    if distractors < 0 or noise < 0 or gain <= 0 or shot < 0 or bank < 1 or not 0 <= shake_px <= MAX_SHAKE_PX:
+    if (distractors < 0 or noise < 0 or gain <= 0 or shot < 0 or bank < 1 or not 0 <= shake_px <= MAX_SHAKE_PX
+            or not 0 <= led_size_m <= MAX_LED_SIZE_M):
         raise InputError("render needs distractors >= 0, noise >= 0, gain > 0, shot >= 0, bank >= 1, "
-                         f"shake 0..{MAX_SHAKE_PX:g} px")
+                         f"shake 0..{MAX_SHAKE_PX:g} px, LED size 0..{MAX_LED_SIZE_M:g} m")
     rng = np.random.default_rng(seed)
     sensor = Sensor(cam, rng, gain=gain, read=noise, shot=shot, hot_pixels=hot_pixels)
     frames_bank = _background_bank(cam, _sky(cam, scene, rng, moon, stars), sensor, rng, bank, codec_quality,
@@ -299,7 +304,9 @@ def render_frames(log: FlightLog, cam: Camera | None = None, *, scene: str = "ni
     hot_u8 = np.clip(sensor.hot_level, 0, 255).astype(np.uint8)[:, None]
     shutter = min(cam.shutter_s, 1.0 / cam.fps)
     uv_all, valid = cam.project(log.xyz)
-    energy = _led_energy(cam.distance_to(log.xyz), led)
+    dist = cam.distance_to(log.xyz)
+    energy = _led_energy(dist, led)
+    core_all = np.maximum(_CORE_PX, 0.5 * led_size_m * cam.K[0, 0] / np.maximum(dist, 0.3))
     lit_all = log.led_on & valid
     px_speed = np.hypot(*np.gradient(uv_all, log.t, axis=0).T)
     last = -1
@@ -325,7 +332,8 @@ def render_frames(log: FlightLog, cam: Camera | None = None, *, scene: str = "ni
                 uv = np.column_stack([np.interp(ts, log.t, uv_all[:, 0]), np.interp(ts, log.t, uv_all[:, 1])]) + off
                 rgb = log.rgb[idx][on].mean(axis=0)
                 e = float(energy[idx][on].mean()) * on.mean() * shutter * 30.0
-                _splat(frame, [uv[on]], rgb[::-1], e, sensor, rng, codec_quality)
+                _splat(frame, [uv[on]], rgb[::-1], e, sensor, rng, codec_quality,
+                       core_px=float(core_all[idx][on].mean()))
         for d in dis:
             lev = d.level(t, rng)
             if lev > 0:

@@ -69,7 +69,8 @@ def _watch(log: FlightLog, cond: dict, seed: int, keep: bool) -> tuple[Station, 
     cam = cond["camera"]
     t = log.t[0]
     for i, frame in enumerate(render_frames(log, cam, scene=cond["scene"], distractors=cond["distractors"],
-                                            seed=seed, noise=cond["noise"], shake_px=cond["shake_px"])):
+                                            seed=seed, noise=cond["noise"], shake_px=cond["shake_px"],
+                                            led_size_m=cond["led_size_m"])):
         t = i / cam.fps
         station.feed(t, frame)
     station.finish(t)

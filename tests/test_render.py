@@ -96,6 +96,26 @@ def test_bright_led_saturates_blooms_and_turns_white_even_when_red():
     assert bright_px > 4 * max(dim_px, 1)  # bloom spreads the saturated light
 
 
+def trail_width_px(frame_excess: np.ndarray) -> float:
+    """Height along y of the part of a horizontal trail brighter than half its peak."""
+    profile = frame_excess.max(axis=(1, 2))
+    rows = np.flatnonzero(profile > profile.max() / 2)
+    return float(rows.max() - rows.min() + 1) if len(rows) else 0.0
+
+
+def test_a_sized_light_paints_a_trail_as_wide_as_it_is_at_its_distance():
+    """A Crazyflie's LED ring is ~5 cm across: from 2 m through this lens, 11 px. A point source paints the
+    lens's core whatever the distance. (Dim enough not to saturate: the width is the light's, not bloom's.)"""
+    cam = Camera(width=320, height=240, hfov_deg=40, position=(0.0, -2.0, 1.5), look_at=(0.0, 0.0, 1.5))
+    point = np.median([trail_width_px(f) for f in excess(sweep(speed=2.0, seconds=0.6), cam, led=20.0)[4:15]])
+    ring = np.median([trail_width_px(f) for f in excess(sweep(speed=2.0, seconds=0.6), cam, led=20.0,
+                                                        led_size_m=0.05)[4:15]])
+    assert point <= 6
+    assert ring == pytest.approx(0.05 * cam.pixels_per_metre(2.0), abs=3)
+    with pytest.raises(InputError, match="LED size"):
+        next(render_frames(hover(), CAM, led_size_m=-0.1))
+
+
 def test_noise_grows_with_gain_and_read_noise():
     log = dark(hover())
 

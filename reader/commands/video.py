@@ -29,6 +29,8 @@ def register(sub) -> None:
     p.add_argument("--gain", type=float, default=1.0, help="sensor gain (brightens signal and noise)")
     p.add_argument("--shake", type=float, default=0.0, metavar="PX",
                    help="camera shake: rms sway of the view per axis in pixels (a mast in gusts, a hand), 0..200")
+    p.add_argument("--led-size", type=float, default=0.0, metavar="M",
+                   help="the painting light's size in metres (a Crazyflie LED ring ~0.05; 0: a point), 0..0.5")
     p.add_argument("--codec", default="mp4v", choices=["mp4v", "h264"],
                    help="mp4v: MPEG-4 through OpenCV; h264: fragmented MP4 through ffmpeg (survives truncation)")
     p.add_argument("--seed", type=int, default=0)
@@ -57,7 +59,7 @@ def cmd_render(args) -> int:
     from painter.drones import FlightLog
 
     from ..camera import Camera
-    from ..render import MAX_SHAKE_PX, render_frames, write_video
+    from ..render import MAX_LED_SIZE_M, MAX_SHAKE_PX, render_frames, write_video
 
     log = FlightLog.load(args.log)
     cam = Camera.load(args.camera) if args.camera else Camera()
@@ -66,6 +68,8 @@ def cmd_render(args) -> int:
         raise InputError("--width, --height, --fps and --gain must be positive, --distractors and --noise >= 0")
     if not 0 <= args.shake <= MAX_SHAKE_PX:
         raise InputError(f"--shake must be 0..{MAX_SHAKE_PX:g} pixels")
+    if not 0 <= args.led_size <= MAX_LED_SIZE_M:
+        raise InputError(f"--led-size must be 0..{MAX_LED_SIZE_M:g} metres")
     if over.get("fps", 0) > MAX_FPS or args.distractors > MAX_DISTRACTORS:
         raise InputError(f"--fps at most {MAX_FPS} and --distractors at most {MAX_DISTRACTORS}")
     cam = replace(cam, **over)
@@ -75,13 +79,14 @@ def cmd_render(args) -> int:
     total = int((log.t[-1] - log.t[0]) * cam.fps) + 1
     t0 = time.perf_counter()
     frames = render_frames(log, cam, scene=args.scene, distractors=args.distractors, seed=args.seed,
-                           noise=args.noise, gain=args.gain, shake_px=args.shake)
+                           noise=args.noise, gain=args.gain, shake_px=args.shake, led_size_m=args.led_size)
     bar = tqdm(frames, total=total, desc="render", unit="frame", disable=total < 300 or not sys.stderr.isatty(),
                mininterval=1)
     n = write_video(bar, args.out, cam.fps, codec=args.codec)
     sec = time.perf_counter() - t0
     res = {"out": str(args.out), "frames": n, "width": cam.width, "height": cam.height, "fps": cam.fps,
-           "scene": args.scene, "distractors": args.distractors, "shake_px": args.shake, "codec": args.codec,
+           "scene": args.scene, "distractors": args.distractors, "shake_px": args.shake,
+           "led_size_m": args.led_size, "codec": args.codec,
            "seconds": round(sec, 2)}
     emit_json(res) if args.json else info(f"{n} frames ({cam.width}x{cam.height}, {args.scene}) -> {args.out}")
     return 0
