@@ -62,6 +62,11 @@ NOISE_K, AUTO_THRESHOLD, NOISE_EVERY = 8.0, (12, 50), 10
 # carries on from are kept LINEAGE_S)
 LINK_GAP_S, LINK_SPEED_PX_S, LINK_OWN_S, LINEAGE_S = 1.0, 4.0, 0.3, 10.0
 LIVE_S = 0.25  # a track not seen for this long has gone out
+#: a light the station finds in its first PRELIT_S was shining before the watch began: it was not seen to light
+#: up (the drone lights every stroke at rest), so it counts as a passer-by until it proves otherwise, as one from
+#: the frame's edge does. A car's two lamps, lit when the video began, were read as N and as X and raised wrong
+#: alarms in two extreme-conditions round trips (docs/notes/roundtrip.md, 2026-12-25)
+PRELIT_S = 0.5
 MOVER_GATE_PX = 6.0  # a known mover or lamp continues only this near where it should be (half resolution)
 # any other light at most REACH_MIN_PX from where it was, or 1.5 x (its speed + REACH_SPEED_PX_S) x the time since
 REACH_MIN_PX, REACH_SPEED_PX_S = 8.0, 50.0
@@ -430,6 +435,7 @@ class Station:
         self._anchors = None  # still points of the background that a shaking view is followed by
         self.shaking_until = -np.inf  # until then lights are found against the background's local maximum
         self.last_t = 0.0
+        self.t_first = 0.0  # the time of the first frame (set by `feed`)
 
     # --- per frame ------------------------------------------------------------------------------
     def feed(self, t: float, frame: np.ndarray | None) -> None:
@@ -444,6 +450,7 @@ class Station:
         small, peak = _half(frame, cv2.INTER_AREA), _brightest(frame)
         first = self.bg is None
         if first:
+            self.t_first = t
             self._start(frame, small, peak)
         bg, bgp = cv2.convertScaleAbs(self.bg), cv2.convertScaleAbs(self.bgp)
         if not first:
@@ -576,8 +583,10 @@ class Station:
                 best.still_s = spot[2] if spot is not None else 0.0
                 best.over_light = self._background_light(cx, cy)
                 m = 0.03 * lit.shape[1]
-                # a light coming in over the frame's edge is a passer-by until it proves otherwise
-                best.from_edge = cx < m or cy < m or cx > lit.shape[1] - m or cy > lit.shape[0] - m
+                # a light coming in over the frame's edge is a passer-by until it proves otherwise, and so is
+                # one that came in before the watch began: seen in its first PRELIT_S, it was not seen to light up
+                best.from_edge = (cx < m or cy < m or cx > lit.shape[1] - m or cy > lit.shape[0] - m
+                                  or t - self.t_first < PRELIT_S)
                 if not (self.char_tracks and self._continues(best, gate)):  # (the painting light comes first)
                     best.prev = self._carries_on(t, cx, cy, gate)
                 if best.prev is not None:

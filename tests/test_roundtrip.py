@@ -216,6 +216,18 @@ def test_half_a_k_read_at_a_pen_up_raises_no_y_alarm(index):
     assert out["gesture"] == "K" and out["read"] == "K" and out["alarm_rule"] is None, out
 
 
+def test_a_car_s_lamps_lit_before_the_watch_began_are_no_character():
+    """Trial 164 of seed 0 (extreme conditions, a city 11 m away) paints an M. A car's two lamps were already
+    shining in the video's first frame and drove slowly off; the station took them for the painting, built a
+    character of their patches and read it as X: an X alarm ("medical help") for an M. A light found in the
+    watch's first `PRELIT_S` was not seen to light up, so it is now a passer-by until it proves otherwise."""
+    from reader.roundtrip import run_trial
+
+    cond = json.loads((Path(__file__).parent.parent / "datasets/conditions/extreme.json").read_text())
+    out = run_trial({"index": 164, "seed": 0, "symbol": "M", "keep_images": False, "conditions": cond})
+    assert out["gesture"] == "M" and out["read"] == "M" and out["alarm_rule"] is None, out
+
+
 def test_a_gestures_folder_with_a_file_not_named_for_its_letter_is_refused_before_any_trial(tmp_path):
     """Its label comes from the name: such a file once ran every trial and then failed in the summary."""
     real = Path(__file__).parent.parent.parent / "shared/data/dronelight-glove/recordings"
