@@ -63,9 +63,11 @@ NOISE_K, AUTO_THRESHOLD, NOISE_EVERY = 8.0, (12, 50), 10
 LINK_GAP_S, LINK_SPEED_PX_S, LINK_OWN_S, LINEAGE_S = 1.0, 4.0, 0.3, 10.0
 LIVE_S = 0.25  # a track not seen for this long has gone out
 #: a light the station finds in its first PRELIT_S was shining before the watch began: it was not seen to light
-#: up (the drone lights every stroke at rest), so it counts as a passer-by until it proves otherwise, as one from
-#: the frame's edge does. A car's two lamps, lit when the video began, were read as N and as X and raised wrong
-#: alarms in two extreme-conditions round trips (docs/notes/roundtrip.md, 2026-12-25)
+#: up (the drone lights every stroke at rest), so it must shine `mover_s` to count, as one from the frame's edge
+#: must. It is not a passer-by that a light lit beside it belongs to, though (that is for lights seen coming in
+#: over the edge): made one, it took the painting light of a default round trip's E for its own. A car's two
+#: lamps, lit when the video began, were read as N and as X and raised wrong alarms in two extreme-conditions
+#: round trips (docs/notes/roundtrip.md, 2026-12-25)
 PRELIT_S = 0.5
 MOVER_GATE_PX = 6.0  # a known mover or lamp continues only this near where it should be (half resolution)
 # any other light at most REACH_MIN_PX from where it was, or 1.5 x (its speed + REACH_SPEED_PX_S) x the time since
@@ -258,6 +260,7 @@ class Track:
         self.patches = []  # (x0, y0, bgr patch of light above the background)
         self.mover = False
         self.from_edge = False
+        self.prelit = False  # found in the watch's first PRELIT_S: shining before it began
         self.continues = True  # lit where and when the character's light was last seen (a broken-off piece)
         self.checked_s = 0.0
         self.still_s = 0.0  # how long a flickering light shone still at this spot before this track began
@@ -381,7 +384,7 @@ class Track:
     def started_from_rest(self, first_s: float = 0.25) -> bool:
         """Its first `first_s` (after it lit away from the frame's edge) it moved less than a third as fast
         as it has moved since."""
-        if self.from_edge:
+        if self.from_edge or self.prelit:
             return False
         tb, p = _binned(np.asarray(self.ts), np.asarray(self.xy, float), BIN_S)
         n = int((tb <= tb[0] + first_s).sum())
@@ -584,13 +587,14 @@ class Station:
                 best.over_light = self._background_light(cx, cy)
                 m = 0.03 * lit.shape[1]
                 # a light coming in over the frame's edge is a passer-by until it proves otherwise, and so is
-                # one that came in before the watch began: seen in its first PRELIT_S, it was not seen to light up
-                best.from_edge = (cx < m or cy < m or cx > lit.shape[1] - m or cy > lit.shape[0] - m
-                                  or t - self.t_first < PRELIT_S)
+                # one that shone before the watch began (`prelit`: it was not seen to light up)
+                best.from_edge = cx < m or cy < m or cx > lit.shape[1] - m or cy > lit.shape[0] - m
+                best.prelit = t - self.t_first < PRELIT_S
                 if not (self.char_tracks and self._continues(best, gate)):  # (the painting light comes first)
                     best.prev = self._carries_on(t, cx, cy, gate)
                 if best.prev is not None:
                     best.from_edge = best.from_edge or best.prev.lineage()[0].from_edge
+                    best.prelit = best.prelit or best.prev.lineage()[0].prelit
                 # ... and so is a light that lights beside one passing by from the edge (a car's other lamp),
                 # until it shows it does not move with it
                 if not best.from_edge:
@@ -779,7 +783,7 @@ class Station:
         (a stroke, or a piece of one), `lone_on_s` elsewhere (a beacon's flashes come out this long when
         its dim glow between flashes is seen too; every planned stroke is lit for over a second), and
         `mover_s` for a light that came in over the frame's edge."""
-        if tr.from_edge:
+        if tr.from_edge or tr.prelit:
             return self.mover_s
         return self.min_on_s if self._near_char(tr) else self.lone_on_s
 
@@ -812,8 +816,8 @@ class Station:
         the `min_on_s` it needs to count: the character's next stroke, most likely (the gap ended when it
         lit). The character waits at most `min_on_s` for it; a light from the frame's edge is no stroke."""
         deadline = self.last_lit + self.char_gap_s
-        return any(not tr.mover and not tr.from_edge and tr not in self.char_tracks and tr.t0 < deadline
-                   and tr.on_s < self.min_on_s and tr.t1 >= self.last_t - 1e-9 and self._near_char(tr)
+        return any(not tr.mover and not tr.from_edge and not tr.prelit and tr not in self.char_tracks
+                   and tr.t0 < deadline and tr.on_s < self.min_on_s and tr.t1 >= self.last_t - 1e-9 and self._near_char(tr)
                    for tr in self.tracks)
 
     def _in_region(self, tr: Track) -> bool:
