@@ -98,7 +98,9 @@ class Reader:
     #: pixels, twice the depth, half letters as `none`, 2026-12-21; 9000 clutter composites of seeds 778, 5
     #: and 6; held-out draws 777 and 9191, 1520 each): 10 reads 1.24 % of the clutter as a symbol and 0.853 /
     #: 0.886 of the held-out symbols; 15: 1.09 % and 0.851 / 0.884; 20: 0.88 % and 0.848 / 0.882. The model
-    #: before it: 10: 1.09 % and 0.862 / 0.866; 15: 0.91 % and 0.861 / 0.864; 20: 0.78 % and 0.856 / 0.861.
+    #: before it: 10: 1.09 % and 0.862 / 0.866; 15: 0.91 % and 0.861 / 0.864; 20: 0.78 % and 0.856 / 0.861. The
+    #: model of 2026-12-24 (bold trails, a car's two lamps; 9000 composites with lamp pairs among the clutter,
+    #: held-out 777): 10: 1.19 % and 0.849; 20: 0.97 % and 0.838; 30: 0.88 % and 0.835.
     NONE_PRIOR = 10.0
 
     @torch.inference_mode()

@@ -173,8 +173,9 @@ def train_reader(out, samples_per_class: int = 1000, epochs: int = 10, seed: int
         "classes": list(CLASSES),
         "data": {"generator": "reader.trainset.render_chunk tasks (fast trail renderer: random camera yaw, pitch, "
                               "distance, field of view and lens distortion; Hershey fonts; hand-drawn slant, "
-                              "aspect, wobble; tracking wobble; missing pieces and dashes; glow, haze noise, "
-                              "blur; stars, hot pixels, beacon dashes, headlight streaks, street lights)",
+                              "aspect, wobble; tracking wobble; missing pieces and dashes; trails 0.8-15 % of the "
+                              "letter's height wide (core_frac); glow, haze noise, blur; stars, hot pixels, beacon "
+                              "dashes, headlight streaks, street lights, a car's two lamps)",
                  "samples_per_class": samples_per_class, "chunk_per_class": TS.CHUNK_PER_CLASS,
                  "train_conditions": _jsonable(dict(TS.TRAIN, edge=TS.EDGE)),
                  "held_out_conditions": _jsonable(TS.HELD_OUT), "seed": seed,

@@ -30,7 +30,7 @@ CROP_ASPECT_GAMMA = 0.5  # the crop normalisation the reader is trained with (se
 GLOW_MAX_FRAC = 0.05  # glow sigma at most this fraction of the letter's pixel height (label-preserving)
 FONTS = ("futural", "futural", "futuram", "rowmans", "rowmand", "timesr", "timesi")
 TRAIN = {"yaw_deg": (-50, 50), "pitch_deg": (-20, 35), "char_px": (36, 320), "hfov_deg": (35, 95),
-         "k1": (-0.3, 0.15), "noise": (0.0, 0.06), "fonts": FONTS}
+         "k1": (-0.3, 0.15), "noise": (0.0, 0.06), "fonts": FONTS, "core_frac": (0.008, 0.15)}
 #: how the training set is drawn from TRAIN: with probability 0.6 a camera has every range (angles, field of
 #: view, size, lens) drawn from the outer 10 % at one of its ends (yaw: a large angle to either side), so that
 #: the ranges' extremes meet often; uniform draws leave the corners of the box nearly empty (`random_camera`'s
@@ -183,10 +183,14 @@ def random_camera(rng, cond=TRAIN, width: int = 640, height: int = 360) -> tuple
     return cam, char_px
 
 
-def _draw_trail(shape, pieces, rng, scale_px: float, zoom: float = 1.0) -> np.ndarray:
-    """A glowing trail along pixel polylines: a saturating core, a Gaussian glow, a random brightness."""
+def _draw_trail(shape, pieces, rng, scale_px: float, zoom: float = 1.0, core_frac=None) -> np.ndarray:
+    """A glowing trail along pixel polylines: a saturating core, a Gaussian glow, a random brightness.
+
+    The core is 0.8-3 % of the letter's height wide, plus up to 2 px; with `core_frac` (lo, hi), a
+    log-uniform fraction in that range instead (a bold trail: a near camera, a large LED, bloom)."""
     layer = np.zeros(shape, np.float32)
-    core = max(1, int(round(rng.uniform(0.008, 0.03) * scale_px + rng.uniform(0, 2) * zoom)))
+    frac = rng.uniform(0.008, 0.03) if core_frac is None else np.exp(rng.uniform(*np.log(core_frac)))
+    core = max(1, int(round(frac * scale_px + rng.uniform(0, 2) * zoom)))
     for q in pieces:
         if len(q) >= 2:
             cv2.polylines(layer, [np.round(q * 4).astype(np.int32).reshape(-1, 1, 2)], False, 1.0, core,
@@ -213,7 +217,8 @@ def _pieces(q: np.ndarray, rng) -> list[np.ndarray]:
 
 
 def _clutter(img: np.ndarray, rng, streaks: bool = True) -> None:
-    """Residual stars and hot pixels, noise haze, beacon dashes, headlight streaks, street lights."""
+    """Residual stars and hot pixels, noise haze, beacon dashes, headlight streaks, street lights, a car's
+    two lamps."""
     h, w = img.shape[:2]
     n_stars = int(rng.integers(0, 40))
     ys, xs = rng.integers(0, h, n_stars), rng.integers(0, w, n_stars)
@@ -221,7 +226,7 @@ def _clutter(img: np.ndarray, rng, streaks: bool = True) -> None:
     if not streaks:
         return
     for _ in range(int(rng.integers(0, 3))):
-        kind = rng.integers(3)
+        kind = rng.integers(4)
         a = rng.uniform(-0.2, 1.2, 2) * [w, h]
         b = a + rng.normal(0, 1, 2) * [w, h * 0.3]
         v = float(rng.uniform(0.3, 1))
@@ -233,8 +238,17 @@ def _clutter(img: np.ndarray, rng, streaks: bool = True) -> None:
             th = int(rng.integers(1, 5))
             for dy in ((0,) if rng.random() < 0.5 else (0, int(rng.integers(4, 12)))):
                 cv2.line(img, (int(a[0]), int(a[1] + dy)), (int(b[0]), int(b[1] + dy)), v, th, cv2.LINE_AA)
-        else:  # a flickering street light: a fixed blob
+        elif kind == 2:  # a flickering street light: a fixed blob
             cv2.circle(img, (int(a[0]) % w, int(a[1]) % h), int(rng.integers(2, 7)), v, -1, cv2.LINE_AA)
+        else:  # a car's two lamps seen head-on or barely moving: two blobs side by side, each a short smear
+            # as it drives (the station took such a pair for the painting and it was read as N, an ICAO sign)
+            r = rng.uniform(1.5, 7)
+            gap = rng.uniform(2.5, 6) * r * np.array([1, rng.normal(0, 0.15)])
+            smear = rng.normal(0, 1, 2) * rng.uniform(0, 4) * r
+            c = np.array([a[0] % w, a[1] % h])
+            for p in (c - gap / 2, c + gap / 2):
+                cv2.line(img, (int(p[0]), int(p[1])), (int(p[0] + smear[0]), int(p[1] + smear[1])), v,
+                         int(max(1, 2 * r)), cv2.LINE_AA)
 
 
 def render_composite(name: str | None, rng, cond=TRAIN, with_box: bool = False, first: int | None = None,
@@ -282,7 +296,7 @@ def _render_once(name: str | None, rng, cond, first: int | None = None, font: st
         pad = 0.05 * (allp.max(axis=0) - allp.min(axis=0)).max() + 2  # the core and some glow
         lo, hi = np.maximum(allp.min(axis=0) - pad, 0), np.minimum(allp.max(axis=0) + pad, side - 1)
         box = (int(lo[0]), int(lo[1]), int(max(1, hi[0] - lo[0])), int(max(1, hi[1] - lo[1])))
-        img = np.maximum(img, _draw_trail(img.shape, pieces, rng, char_px * zoom, zoom))
+        img = np.maximum(img, _draw_trail(img.shape, pieces, rng, char_px * zoom, zoom, cond.get("core_frac")))
     else:
         box = None
     _clutter(img, rng, streaks=cond.get("distractors", True))

@@ -65,6 +65,60 @@ def test_shipped_model_reads_trails_it_never_saw(reader):
     assert (pred == y).mean() >= 0.85
 
 
+def _bold_photo(name, height, width_frac, W, H, rng):
+    """`name` in the glyph library's font, painted as a bold trail (`width_frac` of its height) into a W x H
+    night photo with a sky glow towards the horizon: drawn here, not by the training renderer."""
+    from painter import glyphs as G
+
+    strokes = G.glyph(name).strokes
+    pts = np.vstack(strokes)
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    s = height / (hi[1] - lo[1])
+    x0, y0 = rng.uniform(0.1, 0.5) * W, rng.uniform(height + 10, H - 10)
+    trail = np.zeros((H, W), np.uint8)
+    for st in strokes:
+        q = np.column_stack([x0 + (st[:, 0] - lo[0]) * s, y0 - (st[:, 1] - lo[1]) * s])
+        cv2.polylines(trail, [np.round(q * 4).astype(np.int32).reshape(-1, 1, 2)], False, 255,
+                      int(width_frac * height), cv2.LINE_AA, shift=2)
+    img = np.linspace(10, 40, H, dtype=np.float32)[:, None, None] + cv2.GaussianBlur(
+        trail.astype(np.float32), (0, 0), 1.0)[..., None] + rng.normal(0, 3, (H, W, 3))
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
+def test_a_bold_trail_in_a_large_photo_is_read_as_the_letter_not_its_outline(reader):
+    """A near camera, a large LED or a phone's full-resolution photo gives trails 6-14 % of the letter's height
+    wide. Read through a background that took them in, the reader saw outlines: 0.32 of 1080p letters 420 px
+    tall with 6 % strokes, 0.66 of 160 px letters with 14 % strokes (docs/notes/reader.md, "Bold trails")."""
+    rng = np.random.default_rng(5)
+    for W, H, height, frac in ((1920, 1080, 420, 0.06), (960, 540, 160, 0.14)):
+        names = "ABEHKNSTVWXY0347"
+        read = [reader.read(_bold_photo(n, height, frac, W, H, rng)).symbol for n in names]
+        assert np.mean([r == n for r, n in zip(read, names)]) >= 0.9, (W, frac, read)
+
+
+def test_a_car_s_two_lamps_are_not_a_letter(reader):
+    """A car's lamps seen head-on or barely moving are two blobs side by side, each smeared a little as it
+    drives. Readers before 2026-12-24 read such a pair as M or N (an ICAO sign) at 0.5 or more, and the station,
+    which had taken a pair for the painting, raised an N alarm in an extreme-conditions round trip."""
+    rng = np.random.default_rng(3)
+    sure = 0
+    for _ in range(150):
+        img = np.abs(rng.normal(0, 1, (180, 240))).astype(np.float32) * rng.uniform(0.01, 0.05)
+        r = rng.uniform(2, 7)
+        gap, tilt = rng.uniform(2.5, 6) * r, rng.normal(0, 0.15)
+        c = np.array([120, 90]) + rng.uniform(-30, 30, 2)
+        smear = rng.normal(0, 1, 2) * rng.uniform(0, 4) * r  # a slow car: each lamp a short smear
+        v = rng.uniform(0.4, 1.0)
+        for side in (-0.5, 0.5):
+            p = c + side * gap * np.array([np.cos(tilt), np.sin(tilt)])
+            cv2.line(img, tuple(int(x) for x in p), tuple(int(x) for x in p + smear), v, int(max(1, 2 * r)),
+                     cv2.LINE_AA)
+        img = cv2.GaussianBlur(img, (0, 0), rng.uniform(0.6, 2.0)) * rng.uniform(1, 2)
+        got = reader.read((np.clip(img, 0, 1) * 255).astype(np.uint8))
+        sure += got.symbol != NONE and got.confidence >= 0.5
+    assert sure <= 3
+
+
 def test_blank_sky_reads_none(reader):
     r = reader.read(np.full((360, 640, 3), 15, np.uint8))
     assert r.symbol == NONE and r.bbox is None
