@@ -58,12 +58,12 @@ class Conditions:
                     raise InputError(f"{source}: {k} must be a finite range with low <= high")
                 if k in ("distance_m", "hfov_deg", "fps", "letter_height_m") and lo <= 0:
                     raise InputError(f"{source}: {k} must be positive")
-                if k in ("noise", "wind_mps", "distractors", "shake_px") and lo < 0:
+                if k in ("noise", "wind_mps", "distractors", "shake_px", "led_size_m") and lo < 0:
                     raise InputError(f"{source}: {k} must be >= 0")
                 if k == "shake_px" and hi > MAX_SHAKE_PX:
                     raise InputError(f"{source}: shake_px must be at most {MAX_SHAKE_PX:g}")
-                if k == "led_size_m" and not 0 <= lo <= hi <= MAX_LED_SIZE_M:
-                    raise InputError(f"{source}: led_size_m must be within 0..{MAX_LED_SIZE_M:g}")
+                if k == "led_size_m" and hi > MAX_LED_SIZE_M:
+                    raise InputError(f"{source}: led_size_m must be at most {MAX_LED_SIZE_M:g}")
                 if k == "roll_deg" and not -180 <= lo <= hi <= 180:
                     raise InputError(f"{source}: roll_deg must be within -180..180")
                 kw[k] = (lo, hi)

@@ -381,10 +381,16 @@ class Track:
         usual = float(np.median(v[2:]))
         return usual >= LINK_SPEED_PX_S and min(v[0], v[1]) > max(0.5 * usual, JITTER_PX / BIN_S)
 
+    @property
+    def unseen_start(self) -> bool:
+        """Was it never seen to light up: it came in over the frame's edge (or lit beside a light that did), or
+        it shone before the watch began? Such a light must shine `mover_s` to count."""
+        return self.from_edge or self.prelit
+
     def started_from_rest(self, first_s: float = 0.25) -> bool:
         """Its first `first_s` (after it lit away from the frame's edge) it moved less than a third as fast
         as it has moved since."""
-        if self.from_edge or self.prelit:
+        if self.unseen_start:
             return False
         tb, p = _binned(np.asarray(self.ts), np.asarray(self.xy, float), BIN_S)
         n = int((tb <= tb[0] + first_s).sum())
@@ -782,8 +788,8 @@ class Station:
         """How long a light must shine to count as painting: `min_on_s` beside the character being painted
         (a stroke, or a piece of one), `lone_on_s` elsewhere (a beacon's flashes come out this long when
         its dim glow between flashes is seen too; every planned stroke is lit for over a second), and
-        `mover_s` for a light that came in over the frame's edge."""
-        if tr.from_edge or tr.prelit:
+        `mover_s` for a light whose start was not seen (`Track.unseen_start`)."""
+        if tr.unseen_start:
             return self.mover_s
         return self.min_on_s if self._near_char(tr) else self.lone_on_s
 
@@ -816,8 +822,8 @@ class Station:
         the `min_on_s` it needs to count: the character's next stroke, most likely (the gap ended when it
         lit). The character waits at most `min_on_s` for it; a light from the frame's edge is no stroke."""
         deadline = self.last_lit + self.char_gap_s
-        return any(not tr.mover and not tr.from_edge and not tr.prelit and tr not in self.char_tracks
-                   and tr.t0 < deadline and tr.on_s < self.min_on_s and tr.t1 >= self.last_t - 1e-9 and self._near_char(tr)
+        return any(not tr.mover and not tr.unseen_start and tr not in self.char_tracks and tr.t0 < deadline
+                   and tr.on_s < self.min_on_s and tr.t1 >= self.last_t - 1e-9 and self._near_char(tr)
                    for tr in self.tracks)
 
     def _in_region(self, tr: Track) -> bool:

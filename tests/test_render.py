@@ -97,10 +97,8 @@ def test_bright_led_saturates_blooms_and_turns_white_even_when_red():
 
 
 def trail_width_px(frame_excess: np.ndarray) -> float:
-    """Height along y of the part of a horizontal trail brighter than half its peak."""
-    profile = frame_excess.max(axis=(1, 2))
-    rows = np.flatnonzero(profile > profile.max() / 2)
-    return float(rows.max() - rows.min() + 1) if len(rows) else 0.0
+    """Height along y, in rows, of the part of a horizontal trail brighter than half its peak."""
+    return trail_length_px(frame_excess.swapaxes(0, 1)) + 1
 
 
 def test_a_sized_light_paints_a_trail_as_wide_as_it_is_at_its_distance():
