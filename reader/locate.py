@@ -4,8 +4,10 @@ The trail is bright, thick with glow and connected; clutter is stars and hot pix
 street lights and beacon flashes (small compact blobs) and straight streaks (a beacon or headlights
 crossing the frame). We subtract a smooth background, cut each piece of light at a fraction of its own
 peak (a faint trail beside a bright lamp survives), join nearby pieces (a dashed or broken trail), drop
-points, compact far blobs and long straight streaks, take the heaviest piece (a round lamp and a straight
-line weigh less than a trail) with the curved pieces near it, and crop that with a margin.
+points, compact far blobs and long straight streaks, take the heaviest piece (a round lamp, one filled
+smear and a straight line weigh less than a trail, a car's two lamps least of all) with the curved pieces
+near it and the pieces that overlap it (less a streak that runs past it at both ends), and crop that with a
+margin.
 """
 from __future__ import annotations
 
@@ -23,6 +25,9 @@ SEED_K = 2.0  # ... a piece of light must somewhere be this many times brighter 
 BLOB_FILL = 0.6  # a piece of light that fills this much of its box, and is about as wide as tall, is a lamp
 BLOB_WEIGHT, STRAIGHT_WEIGHT = 0.25, 0.35  # how much a lamp's, a straight line's light counts for the seed
 JOIN_PEAK = 0.35  # a piece near the symbol joins it only if at least this fraction of its brightness
+PAIR_SOLID, PAIR_ALIKE, PAIR_GAP = 0.85, 0.6, 4.0  # a car's two lamps: filled convex twins, side by side
+PAIR_WEIGHT = 0.05  # ... and how much their light counts for the seed (they are never the painting)
+PASS_RATIO = 1.5  # a straight piece this many times the symbol's size, past its box at both ends, passed it by
 BG_SHRINK, BG_CELLS, BG_OPEN = 8, 120, 5  # the background: shrunk 8x (or to ~120 cells a side), opened 5x5
 
 
@@ -48,14 +53,17 @@ def foreground(img: np.ndarray) -> np.ndarray:
     return np.clip(gray - bg, 0, 1)
 
 
-def _straightness(comp_mask: np.ndarray) -> tuple[bool, float]:
-    """Whether a component is a long narrow bar (a line, or the parallel lines of headlights), and its length."""
+def _straightness(comp_mask: np.ndarray) -> tuple[bool, float, np.ndarray]:
+    """Whether a component is a long narrow bar (a line, or the parallel lines of headlights), its length and
+    its two ends (in the component's pixels)."""
     pts = cv2.findNonZero(comp_mask.astype(np.uint8))
     if pts is None or len(pts) < 20:
-        return False, 0.0
-    (_, _), (a, b), _ = cv2.minAreaRect(pts)
+        return False, 0.0, np.zeros((2, 2))
+    (cx, cy), (a, b), t = cv2.minAreaRect(pts)
     length, width = max(a, b), max(1.0, min(a, b))
-    return bool(length >= 4.5 * width), float(length)
+    axis = np.deg2rad(t + (0.0 if a >= b else 90.0))
+    half = 0.5 * length * np.array([np.cos(axis), np.sin(axis)])
+    return bool(length >= 4.5 * width), float(length), np.array([[cx, cy] - half, [cx, cy] + half])
 
 
 def _erase_streaks(mask: np.ndarray) -> None:
@@ -97,12 +105,63 @@ def _adaptive_mask(sm: np.ndarray) -> np.ndarray:
     return (sm > cut[labels]).astype(np.uint8)
 
 
-def _pieces(fg: np.ndarray) -> list[tuple]:
-    """The pieces of light that may be the trail: (x, y, w, h, lit, straight, lamp, peak, weight), heaviest
-    first.
+def _blobs(piece: np.ndarray, x0: int, y0: int) -> list[tuple] | None:
+    """The filled convex blobs a piece of light is made of, as (centre, long side, short side, angle in deg,
+    area) in image pixels; None when any part of it is not one (a stroke's corner, a curve, a long bar)."""
+    n, lab, st, _ = cv2.connectedComponentsWithStats(piece.astype(np.uint8), connectivity=8)
+    if not 2 <= n <= 3:
+        return None
+    out = []
+    for k in range(1, n):
+        pts = cv2.findNonZero((lab == k).astype(np.uint8))
+        area = float(st[k, cv2.CC_STAT_AREA])
+        (cx, cy), (a, b), t = cv2.minAreaRect(pts)
+        long, short = max(a, b), max(1.0, min(a, b))
+        if area < 6 or area < PAIR_SOLID * max(1.0, cv2.contourArea(cv2.convexHull(pts))) or long > 4.5 * short:
+            return None
+        out.append(((cx + x0, cy + y0), long, short, t + (0.0 if a >= b else 90.0), area))
+    return out
 
-    Stars and specks are dropped, and straight lines that crossed the frame; a lamp (a filled round blob)
-    and a straight line keep only part of their weight for the choice of the symbol's first piece."""
+
+def _twins(p: tuple, q: tuple) -> bool:
+    """Whether two blobs are a car's two lamps: about the same size and shape (each round, or the same short
+    smear as the car drives), side by side rather than end to end (a dashed stroke's dashes lie on one line)."""
+    (c0, l0, s0, t0, a0), (c1, l1, s1, t1, a1) = p, q
+    if min(a0, a1) < PAIR_ALIKE * max(a0, a1) or not 0.7 < l0 / l1 < 1.4:
+        return False
+    if l0 < 1.5 * s0 and l1 < 1.5 * s1:  # round lamps: side by side in any direction
+        return True
+    if abs((t0 - t1 + 90) % 180 - 90) > 15:  # two smears of one car point the same way
+        return False
+    gap = np.subtract(c1, c0)
+    axis = np.deg2rad(t0)
+    along = abs(gap[0] * np.cos(axis) + gap[1] * np.sin(axis)) / max(1e-6, float(np.hypot(*gap)))
+    return bool(along < 0.94)
+
+
+def _lamp_pairs(blobs: list) -> list[tuple[int, ...]]:
+    """The pieces that are a car's two lamps: one piece of two twin blobs, or two pieces of one blob each that
+    are twins at most `PAIR_GAP` of their width apart (centre to centre)."""
+    pairs = [(i,) for i, b in enumerate(blobs) if b is not None and len(b) == 2 and _twins(*b)]
+    single = [i for i, b in enumerate(blobs) if b is not None and len(b) == 1]
+    taken = set()
+    for j, i in enumerate(single):
+        for k in single[j + 1:]:
+            p, q = blobs[i][0], blobs[k][0]
+            if (i not in taken and k not in taken and _twins(p, q)
+                    and np.hypot(*np.subtract(p[0], q[0])) <= PAIR_GAP * max(p[2], q[2])):
+                pairs.append((i, k))
+                taken |= {i, k}
+    return pairs
+
+
+def _pieces(fg: np.ndarray) -> list[tuple]:
+    """The pieces of light that may be the trail: (x, y, w, h, lit, straight, ends, lamp, peak, weight),
+    heaviest first (`ends`: the two ends of its long axis, in image pixels).
+
+    Stars and specks are dropped, and straight lines that crossed the frame; a lamp (a filled round blob),
+    a filled convex smear and a straight line keep only part of their weight for the choice of the symbol's
+    first piece, and a car's two lamps (`_lamp_pairs`) are one piece that weighs `PAIR_WEIGHT` of its light."""
     # thresholded after a light blur: a thin faint trail survives it, the noise haze averages out
     sm = cv2.GaussianBlur(fg, (0, 0), SMOOTH_SIGMA)
     mask = _adaptive_mask(sm)
@@ -111,7 +170,7 @@ def _pieces(fg: np.ndarray) -> list[tuple]:
     joined = cv2.dilate(mask, np.ones((5, 5), np.uint8))  # a dashed or broken trail is one piece
     n, labels, stats, _ = cv2.connectedComponentsWithStats(joined, connectivity=8)
     H, W = fg.shape
-    keep = []
+    keep, blobs = [], []
     for k in range(1, n):
         x, y, w, h, area = stats[k]
         piece = mask[y:y + h, x:x + w] & (labels[y:y + h, x:x + w] == k)
@@ -119,16 +178,39 @@ def _pieces(fg: np.ndarray) -> list[tuple]:
         if lit < 20 or max(w, h) < 14:  # stars, hot pixels, specks
             continue
         border = x <= 1 or y <= 1 or x + w >= W - 1 or y + h >= H - 1
-        straight, length = _straightness(piece)
+        straight, length, ends = _straightness(piece)
         if straight and (border or length > 0.7 * max(H, W)):  # a light that crossed the frame
             continue
         # a lamp or flash: round and filled (the box less the 2 px the dilation added on every side)
         lamp = lit > BLOB_FILL * max(1, w - 4) * max(1, h - 4) and max(w, h) < 2 * min(w, h)
-        weight = lit * (BLOB_WEIGHT if lamp else STRAIGHT_WEIGHT if straight else 1.0)
         peak = float(sm[y:y + h, x:x + w][piece > 0].max())
-        keep.append((int(x), int(y), int(w), int(h), lit, straight, lamp, peak, weight))
-    keep.sort(key=lambda r: -r[8])
+        blob = None if straight else _blobs(piece, x, y)
+        blobs.append(blob)
+        # one filled blob (a lamp, or one lamp's smear; a bold painted I is longer) weighs as a lamp, but a
+        # stroke of a broken trail is such a blob too, so it may still join the symbol
+        smear = blob is not None and len(blob) == 1
+        weight = lit * (BLOB_WEIGHT if lamp or smear else STRAIGHT_WEIGHT if straight else 1.0)
+        keep.append((int(x), int(y), int(w), int(h), lit, straight, ends + (x, y), lamp, peak, weight))
+    for group in _lamp_pairs(blobs):  # a car's two lamps are one piece, and weigh least of all
+        rows = [keep[i] for i in group]
+        x0, y0 = min(r[0] for r in rows), min(r[1] for r in rows)
+        x1, y1 = max(r[0] + r[2] for r in rows), max(r[1] + r[3] for r in rows)
+        lit = sum(r[4] for r in rows)
+        keep[group[0]] = (x0, y0, x1 - x0, y1 - y0, lit, False, rows[0][6], True, max(r[8] for r in rows),
+                          lit * PAIR_WEIGHT)
+        for i in group[1:]:
+            keep[i] = None
+    keep = [r for r in keep if r is not None]
+    keep.sort(key=lambda r: -r[9])
     return keep
+
+
+def _passes(ends: np.ndarray, box, size: float) -> bool:
+    """Whether a straight piece of light runs past the symbol's box at both ends and is `PASS_RATIO` times as
+    long as the symbol: a light that passed across it (a broken-off stroke of the symbol has an end in it)."""
+    m = 0.25 * size
+    outside = [not (box[0] - m <= x <= box[2] + m and box[1] - m <= y <= box[3] + m) for x, y in ends]
+    return bool(all(outside) and np.hypot(*(ends[1] - ends[0])) > PASS_RATIO * size)
 
 
 def _grow(keep: list[tuple], shape) -> tuple[int, int, int, int]:
@@ -136,13 +218,13 @@ def _grow(keep: list[tuple], shape) -> tuple[int, int, int, int]:
     are neither small nor lamps nor much fainter (a broken trail; a straight piece nearby may be a passing
     light, a faint one a distractor's glow)."""
     x, y, w, h = keep[0][:4]
-    seed_peak = keep[0][7]
+    seed_peak = keep[0][8]
     box = [x, y, x + w, y + h]
     size = max(w, h)
     changed = True
     while changed:
         changed = False
-        for (a, b, c, d, _, straight, lamp, peak, _) in keep:
+        for (a, b, c, d, _, straight, ends, lamp, peak, _) in keep:
             inside = a >= box[0] and b >= box[1] and a + c <= box[2] and b + d <= box[3]
             if inside:
                 continue
@@ -151,7 +233,8 @@ def _grow(keep: list[tuple], shape) -> tuple[int, int, int, int]:
                     and b < box[3] + 0.5 * size and b + d > box[1] - 0.5 * size)
             compact = max(c, d) < 0.3 * size
             alike = not (compact or straight or lamp) and peak >= JOIN_PEAK * seed_peak
-            if overlap or (near and alike):
+            passing = straight and _passes(ends, box, size)  # a headlight's streak across the symbol
+            if (overlap and not passing) or (near and alike):
                 box = [min(box[0], a), min(box[1], b), max(box[2], a + c), max(box[3], b + d)]
                 size = max(box[2] - box[0], box[3] - box[1])
                 changed = True

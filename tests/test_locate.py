@@ -176,3 +176,47 @@ def test_a_bold_trail_keeps_its_light_across_its_strokes():
         x, y, bw, bh = L.locate(img)
         lo, hi = pts.min(axis=0), pts.max(axis=0)
         assert x <= lo[0] and y <= lo[1] and x + bw >= hi[0] and y + bh >= hi[1]
+
+
+@pytest.mark.parametrize("gap,smear", [(30, (6, 12)), (44, (10, 24)), (50, (-8, 20))])
+def test_a_painted_letter_is_found_beside_a_car_s_two_lamps(gap, smear):
+    """A car's two lamps, each a bold round blob or a short smear as it drives, outweighed a thin painted I
+    (a lamp weighed a quarter of its light, a straight stroke a third): `locate` boxed the lamps, in the
+    bench's held-out composites 1 in 6 of its misses. Two filled twins side by side are one lamp pair now,
+    whether their glows touch (`gap` 30) or not (44, 50), and it weighs least of all."""
+    img = _sky()
+    cv2.line(img, (320, 100), (320, 180), (210, 210, 210), 2, cv2.LINE_AA)  # the letter I, thin and far
+    for cx in (120, 120 + gap):
+        cv2.line(img, (cx, 280), (cx + smear[0], 280 + smear[1]), (255, 255, 255), 18, cv2.LINE_AA)
+    x, y, w, h = L.locate(img)
+    assert abs(y - 100) <= 4 and abs(y + h - 180) <= 4 and abs(x - 320) <= 6
+
+
+def test_a_bold_short_stroke_beside_one_lamp_is_still_the_letter():
+    """The lamp pair rule needs twins: one filled blob beside a bold I of about its own size is not a pair,
+    and the I (longer than any lamp's smear) is kept."""
+    img = _sky()
+    cv2.line(img, (320, 100), (320, 180), (230, 230, 230), 12, cv2.LINE_AA)  # a bold I
+    cv2.circle(img, (120, 280), 9, (255, 255, 255), -1, cv2.LINE_AA)
+    x, y, w, h = L.locate(img)
+    assert abs(x + w / 2 - 320) <= 6 and h >= 70
+
+
+def test_a_long_streak_passing_beside_the_letter_is_not_taken_in():
+    """A headlight's streak that stops inside the frame and passes the letter's box (it runs out beyond it at
+    both ends and is far longer than the letter) does not join the letter, though their boxes overlap; a
+    broken-off stroke of the letter, which ends inside the letter's box, still does."""
+    img = _sky()
+    pts = _paint_s(img, x0=300, y0=120, size=60)
+    cv2.line(img, (230, 215), (470, 165), (200, 200, 200), 3, cv2.LINE_AA)  # below the S, crossing its box
+    x, y, w, h = L.locate(img)
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    assert x <= lo[0] + 3 and x + w >= hi[0] - 3 and y + h <= hi[1] + 6 and x > 260
+    img = _sky()
+    cv2.line(img, (320, 100), (320, 150), (230, 230, 230), 3, cv2.LINE_AA)  # a P's upright, broken off
+    t = np.linspace(-np.pi / 2, np.pi / 2, 30)
+    bowl = np.column_stack([326 + 22 * np.cos(t), 118 + 18 * np.sin(t)]).astype(np.int32)
+    cv2.polylines(img, [bowl.reshape(-1, 1, 2)], False, (230, 230, 230), 3, cv2.LINE_AA)
+    cv2.line(img, (326, 136), (334, 136), (230, 230, 230), 3, cv2.LINE_AA)
+    x, y, w, h = L.locate(img)
+    assert y + h >= 146
