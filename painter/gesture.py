@@ -513,12 +513,16 @@ def ensemble(models: list[GestureModel], calibration, frr: float = 0.01, card: d
     its rejection threshold calibrated again on `calibration` (gestures of users none of them was trained on;
     label None = not a gesture). An ensemble among `models` gives its members (so a shipped ensemble can be
     extended). The members must know the same symbols; the first one's exemplars (the user's own recordings)
-    are kept."""
+    are kept, and the glove mount they were fitted to (`fit_mount`), which must be the same for all."""
     from . import gestnet
 
     for m in models:
         if m.kind != "strong":
             raise InputError("only strong models can be combined")
+    if len({json.dumps(m.card.get("glove_mount")) for m in models}) > 1:
+        raise InputError("the models are fitted to different glove mounts; combine them as trained, then fit "
+                         "the glove once with `dronelight gesture mount`")
+    mount = {k: models[0].card[k] for k in ("glove_mount", "glove_mount_fit") if k in models[0].card}
     models = [member for m in models for member in _members(m)]
     if len(models) < 2:
         raise InputError("an ensemble needs at least two models")
@@ -535,7 +539,7 @@ def ensemble(models: list[GestureModel], calibration, frr: float = 0.01, card: d
     members = [{k: m.card.get(k) for k in ("command", "seed", "width", "context", "epochs", "canonical", "data",
                                            "val_accuracy")}
                for m in models]
-    card = dict(card or {}, model="strong", canonical=net.canonical, ensemble=members, **stats,
+    card = dict(card or {}, model="strong", canonical=net.canonical, ensemble=members, **stats, **mount,
                 calibration=f"users left out of every member's training, false rejection {frr}")
     model = GestureModel(net, models[0].classes, threshold, card, "strong")
     model.exemplars = models[0].exemplars

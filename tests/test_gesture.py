@@ -143,6 +143,39 @@ def test_an_ensemble_averages_its_members_and_is_calibrated_again(small_sets, tm
     assert rc == 2 and "at least two" in capsys.readouterr().err and not (tmp_path / "x.safetensors").exists()
 
 
+def test_an_ensemble_of_models_fitted_to_a_glove_keeps_its_mount(small_sets, tmp_path, capsys):
+    """`gesture combine` once dropped `glove_mount`: a user whose board sits turned, who had fitted the mount
+    and then combined two models, got a model that read their glove as the paper's again."""
+    from scipy.spatial.transform import Rotation
+
+    from reader.cli import main
+
+    train, test, neg = small_sets
+    turn = np.round(Rotation.from_euler("z", 180, degrees=True).as_matrix(), 6).tolist()
+    paths = []
+    for seed in (0, 1):
+        m = train_strong(train, negatives=neg, epochs=4, width=16, seed=seed)
+        m.card.update(glove_mount=turn, glove_mount_fit={"recordings": 6, "symbols": ["K", "O", "S"]})
+        paths.append(m.save(tmp_path / f"m{seed}.safetensors"))
+    a, b = (GestureModel.load(p) for p in paths)
+    assert a.mount is not None
+    rc = main(["gesture", "combine", *map(str, paths), "--out", str(tmp_path / "ab.safetensors"),
+               "--calibration-users", "3"])
+    assert rc == 0
+    both = GestureModel.load(tmp_path / "ab.safetensors")
+    np.testing.assert_allclose(both.mount, turn)
+    assert both.card["glove_mount_fit"]["recordings"] == 6
+    mean = (a.predict_proba(test) + b.predict_proba(test)) / 2  # each member reads through the mount
+    np.testing.assert_allclose(both.predict_proba(test), mean, rtol=1e-4, atol=1e-6)
+    # models fitted to different gloves are refused, and nothing is written
+    c = GestureModel.load(paths[1])
+    c.card.pop("glove_mount")
+    pc = c.save(tmp_path / "c.safetensors")
+    capsys.readouterr()
+    rc = main(["gesture", "combine", str(paths[0]), str(pc), "--out", str(tmp_path / "x.safetensors")])
+    assert rc == 2 and "glove mounts" in capsys.readouterr().err and not (tmp_path / "x.safetensors").exists()
+
+
 def test_pickle_and_garbage_model_files_are_refused(tmp_path):
     (tmp_path / "m.pkl").write_bytes(pickle.dumps({"a": 1}))
     with pytest.raises(InputError, match="m.pkl"):
