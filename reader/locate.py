@@ -6,10 +6,12 @@ crossing the frame). We subtract a smooth background, cut each piece of light at
 peak (a faint trail beside a bright lamp survives), join nearby pieces (a dashed or broken trail), drop
 points, compact far blobs and long straight streaks, take the heaviest piece (a round lamp, one filled
 smear and a straight line weigh less than a trail, a car's two lamps least of all) with the curved pieces
-near it and the pieces that overlap it (less a streak that runs past it at both ends), and crop that with a
-margin.
+near it and the pieces that overlap it (less a car's two lamps, and a streak that runs past it or only ends
+on it), and crop that with a margin.
 """
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import cv2
 import numpy as np
@@ -28,6 +30,7 @@ JOIN_PEAK = 0.35  # a piece near the symbol joins it only if at least this fract
 PAIR_SOLID, PAIR_ALIKE, PAIR_GAP = 0.85, 0.6, 4.0  # a car's two lamps: filled convex twins, side by side
 PAIR_WEIGHT = 0.05  # ... and how much their light counts for the seed (they are never the painting)
 PASS_RATIO = 1.5  # a straight piece this many times the symbol's size, past its box at both ends, passed it by
+STREAK_INSIDE = 0.4  # ... one longer than the symbol joins it only with this much of its length in its box
 BG_SHRINK, BG_CELLS, BG_OPEN = 8, 120, 5  # the background: shrunk 8x (or to ~120 cells a side), opened 5x5
 
 
@@ -105,6 +108,21 @@ def _adaptive_mask(sm: np.ndarray) -> np.ndarray:
     return (sm > cut[labels]).astype(np.uint8)
 
 
+class Piece(NamedTuple):
+    """A piece of light that may be (part of) the trail."""
+    x: int
+    y: int
+    w: int
+    h: int
+    lit: int  # its lit pixels
+    straight: bool  # a long narrow bar
+    ends: np.ndarray  # the two ends of its long axis, in image pixels
+    lamp: bool  # a filled round blob, or a car's two lamps
+    pair: bool  # a car's two lamps
+    peak: float  # its brightest point
+    weight: float  # how much it counts for the choice of the symbol's first piece
+
+
 def _blobs(piece: np.ndarray, x0: int, y0: int) -> list[tuple] | None:
     """The filled convex blobs a piece of light is made of, as (centre, long side, short side, angle in deg,
     area) in image pixels; None when any part of it is not one (a stroke's corner, a curve, a long bar)."""
@@ -155,9 +173,8 @@ def _lamp_pairs(blobs: list) -> list[tuple[int, ...]]:
     return pairs
 
 
-def _pieces(fg: np.ndarray) -> list[tuple]:
-    """The pieces of light that may be the trail: (x, y, w, h, lit, straight, ends, lamp, peak, weight),
-    heaviest first (`ends`: the two ends of its long axis, in image pixels).
+def _pieces(fg: np.ndarray) -> list[Piece]:
+    """The pieces of light that may be the trail, heaviest first.
 
     Stars and specks are dropped, and straight lines that crossed the frame; a lamp (a filled round blob),
     a filled convex smear and a straight line keep only part of their weight for the choice of the symbol's
@@ -172,7 +189,7 @@ def _pieces(fg: np.ndarray) -> list[tuple]:
     H, W = fg.shape
     keep, blobs = [], []
     for k in range(1, n):
-        x, y, w, h, area = stats[k]
+        x, y, w, h, area = (int(v) for v in stats[k])
         piece = mask[y:y + h, x:x + w] & (labels[y:y + h, x:x + w] == k)
         lit = int(np.count_nonzero(piece))
         if lit < 20 or max(w, h) < 14:  # stars, hot pixels, specks
@@ -182,7 +199,7 @@ def _pieces(fg: np.ndarray) -> list[tuple]:
         if straight and (border or length > 0.7 * max(H, W)):  # a light that crossed the frame
             continue
         # a lamp or flash: round and filled (the box less the 2 px the dilation added on every side)
-        lamp = lit > BLOB_FILL * max(1, w - 4) * max(1, h - 4) and max(w, h) < 2 * min(w, h)
+        lamp = bool(lit > BLOB_FILL * max(1, w - 4) * max(1, h - 4) and max(w, h) < 2 * min(w, h))
         peak = float(sm[y:y + h, x:x + w][piece > 0].max())
         blob = None if straight else _blobs(piece, x, y)
         blobs.append(blob)
@@ -190,19 +207,17 @@ def _pieces(fg: np.ndarray) -> list[tuple]:
         # stroke of a broken trail is such a blob too, so it may still join the symbol
         smear = blob is not None and len(blob) == 1
         weight = lit * (BLOB_WEIGHT if lamp or smear else STRAIGHT_WEIGHT if straight else 1.0)
-        keep.append((int(x), int(y), int(w), int(h), lit, straight, ends + (x, y), lamp, peak, weight))
+        keep.append(Piece(x, y, w, h, lit, straight, ends + (x, y), lamp, False, peak, weight))
     for group in _lamp_pairs(blobs):  # a car's two lamps are one piece, and weigh least of all
         rows = [keep[i] for i in group]
-        x0, y0 = min(r[0] for r in rows), min(r[1] for r in rows)
-        x1, y1 = max(r[0] + r[2] for r in rows), max(r[1] + r[3] for r in rows)
-        lit = sum(r[4] for r in rows)
-        keep[group[0]] = (x0, y0, x1 - x0, y1 - y0, lit, False, rows[0][6], True, max(r[8] for r in rows),
-                          lit * PAIR_WEIGHT)
+        x0, y0 = min(r.x for r in rows), min(r.y for r in rows)
+        x1, y1 = max(r.x + r.w for r in rows), max(r.y + r.h for r in rows)
+        lit = sum(r.lit for r in rows)
+        keep[group[0]] = Piece(x0, y0, x1 - x0, y1 - y0, lit, False, rows[0].ends, True, True,
+                               max(r.peak for r in rows), lit * PAIR_WEIGHT)
         for i in group[1:]:
             keep[i] = None
-    keep = [r for r in keep if r is not None]
-    keep.sort(key=lambda r: -r[9])
-    return keep
+    return sorted((r for r in keep if r is not None), key=lambda r: -r.weight)
 
 
 def _passes(ends: np.ndarray, box, size: float) -> bool:
@@ -213,18 +228,37 @@ def _passes(ends: np.ndarray, box, size: float) -> bool:
     return bool(all(outside) and np.hypot(*(ends[1] - ends[0])) > PASS_RATIO * size)
 
 
-def _grow(keep: list[tuple], shape) -> tuple[int, int, int, int]:
-    """The box of the heaviest piece grown by the pieces that overlap it and the curved ones close to it that
-    are neither small nor lamps nor much fainter (a broken trail; a straight piece nearby may be a passing
-    light, a faint one a distractor's glow)."""
-    x, y, w, h = keep[0][:4]
-    seed_peak = keep[0][8]
-    box = [x, y, x + w, y + h]
-    size = max(w, h)
+def _inside(ends: np.ndarray, box) -> float:
+    """The fraction of the segment between `ends` that lies inside `box` ([x0, y0, x1, y1])."""
+    t = np.linspace(0, 1, 41)[:, None]
+    p = ends[0] + t * (ends[1] - ends[0])
+    return float(np.mean((p[:, 0] >= box[0]) & (p[:, 0] <= box[2]) & (p[:, 1] >= box[1]) & (p[:, 1] <= box[3])))
+
+
+def _joins_by_overlap(p: Piece, box, size: float) -> bool:
+    """Whether a piece whose box overlaps the symbol's is part of it. A car's two lamps never are; a straight
+    piece is unless it runs past the symbol at both ends (`_passes`), or is longer than the symbol and lies
+    mostly outside its box (a streak that ends on it; a broken-off upright of a P lies half along its bowl)."""
+    if p.pair:
+        return False
+    if not p.straight:
+        return True
+    length = float(np.hypot(*(p.ends[1] - p.ends[0])))
+    return not _passes(p.ends, box, size) and (length <= size or _inside(p.ends, box) >= STREAK_INSIDE)
+
+
+def _grow(keep: list[Piece], shape) -> tuple[int, int, int, int]:
+    """The box of the heaviest piece grown by the pieces that overlap it (`_joins_by_overlap`) and the curved
+    ones close to it that are neither small nor lamps nor much fainter (a broken trail; a straight piece
+    nearby may be a passing light, a faint one a distractor's glow)."""
+    seed = keep[0]
+    box = [seed.x, seed.y, seed.x + seed.w, seed.y + seed.h]
+    size = max(seed.w, seed.h)
     changed = True
     while changed:
         changed = False
-        for (a, b, c, d, _, straight, ends, lamp, peak, _) in keep:
+        for p in keep:
+            a, b, c, d = p.x, p.y, p.w, p.h
             inside = a >= box[0] and b >= box[1] and a + c <= box[2] and b + d <= box[3]
             if inside:
                 continue
@@ -232,9 +266,8 @@ def _grow(keep: list[tuple], shape) -> tuple[int, int, int, int]:
             near = (a < box[2] + 0.5 * size and a + c > box[0] - 0.5 * size
                     and b < box[3] + 0.5 * size and b + d > box[1] - 0.5 * size)
             compact = max(c, d) < 0.3 * size
-            alike = not (compact or straight or lamp) and peak >= JOIN_PEAK * seed_peak
-            passing = straight and _passes(ends, box, size)  # a headlight's streak across the symbol
-            if (overlap and not passing) or (near and alike):
+            alike = not (compact or p.straight or p.lamp) and p.peak >= JOIN_PEAK * seed.peak
+            if (overlap and _joins_by_overlap(p, box, size)) or (near and alike):
                 box = [min(box[0], a), min(box[1], b), max(box[2], a + c), max(box[3], b + d)]
                 size = max(box[2] - box[0], box[3] - box[1])
                 changed = True

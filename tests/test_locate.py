@@ -220,3 +220,15 @@ def test_a_long_streak_passing_beside_the_letter_is_not_taken_in():
     cv2.line(img, (326, 136), (334, 136), (230, 230, 230), 3, cv2.LINE_AA)
     x, y, w, h = L.locate(img)
     assert y + h >= 146
+
+
+def test_a_streak_that_ends_on_the_letter_is_not_taken_in():
+    """A car's headlights that stop on the letter (their streak starts far off and ends inside its box) are
+    longer than the letter and lie mostly outside its box: they do not join it, though their boxes overlap."""
+    img = _sky()
+    pts = _paint_s(img, x0=300, y0=100, size=120)
+    cv2.line(img, (150, 290), (372, 190), (200, 200, 200), 3, cv2.LINE_AA)  # ends inside the S's box
+    x, y, w, h = L.locate(img)
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    assert x <= lo[0] + 3 and x + w >= hi[0] - 3 and y <= lo[1] + 3 and y + h >= hi[1] - 3
+    assert x > 340 and y + h <= hi[1] + 8
