@@ -26,6 +26,7 @@ PEAK_FRACTION = 0.25  # ... and this fraction of the brightest light (a trail's 
 SEED_K = 2.0  # ... a piece of light must somewhere be this many times brighter than the haze threshold
 BLOB_FILL = 0.6  # a piece of light that fills this much of its box, and is about as wide as tall, is a lamp
 BLOB_WEIGHT, STRAIGHT_WEIGHT = 0.25, 0.35  # how much a lamp's, a straight line's light counts for the seed
+STRAIGHT_ASPECT = 4.5  # a piece this many times longer than wide is a straight line (a lamp's smear is shorter)
 JOIN_PEAK = 0.35  # a piece near the symbol joins it only if at least this fraction of its brightness
 PAIR_SOLID, PAIR_ALIKE, PAIR_GAP = 0.85, 0.6, 4.0  # a car's two lamps: filled convex twins, side by side
 PAIR_WEIGHT = 0.05  # ... and how much their light counts for the seed (they are never the painting)
@@ -66,7 +67,7 @@ def _straightness(comp_mask: np.ndarray) -> tuple[bool, float, np.ndarray]:
     length, width = max(a, b), max(1.0, min(a, b))
     axis = np.deg2rad(t + (0.0 if a >= b else 90.0))
     half = 0.5 * length * np.array([np.cos(axis), np.sin(axis)])
-    return bool(length >= 4.5 * width), float(length), np.array([[cx, cy] - half, [cx, cy] + half])
+    return bool(length >= STRAIGHT_ASPECT * width), float(length), np.array([[cx, cy] - half, [cx, cy] + half])
 
 
 def _erase_streaks(mask: np.ndarray) -> None:
@@ -135,7 +136,8 @@ def _blobs(piece: np.ndarray, x0: int, y0: int) -> list[tuple] | None:
         area = float(st[k, cv2.CC_STAT_AREA])
         (cx, cy), (a, b), t = cv2.minAreaRect(pts)
         long, short = max(a, b), max(1.0, min(a, b))
-        if area < 6 or area < PAIR_SOLID * max(1.0, cv2.contourArea(cv2.convexHull(pts))) or long > 4.5 * short:
+        solid = area >= PAIR_SOLID * max(1.0, cv2.contourArea(cv2.convexHull(pts)))
+        if area < 6 or not solid or long >= STRAIGHT_ASPECT * short:
             return None
         out.append(((cx + x0, cy + y0), long, short, t + (0.0 if a >= b else 90.0), area))
     return out
