@@ -57,17 +57,22 @@ def foreground(img: np.ndarray) -> np.ndarray:
     return np.clip(gray - bg, 0, 1)
 
 
+def _long_axis(pts: np.ndarray) -> tuple[np.ndarray, float, float, float]:
+    """The centre, long side, short side (at least 1 px) and long axis angle (deg) of the smallest rotated box
+    around `pts`."""
+    (cx, cy), (a, b), t = cv2.minAreaRect(pts)
+    return np.array([cx, cy]), float(max(a, b)), float(max(1.0, min(a, b))), t + (0.0 if a >= b else 90.0)
+
+
 def _straightness(comp_mask: np.ndarray) -> tuple[bool, float, np.ndarray]:
     """Whether a component is a long narrow bar (a line, or the parallel lines of headlights), its length and
     its two ends (in the component's pixels)."""
     pts = cv2.findNonZero(comp_mask.astype(np.uint8))
     if pts is None or len(pts) < 20:
         return False, 0.0, np.zeros((2, 2))
-    (cx, cy), (a, b), t = cv2.minAreaRect(pts)
-    length, width = max(a, b), max(1.0, min(a, b))
-    axis = np.deg2rad(t + (0.0 if a >= b else 90.0))
-    half = 0.5 * length * np.array([np.cos(axis), np.sin(axis)])
-    return bool(length >= STRAIGHT_ASPECT * width), float(length), np.array([[cx, cy] - half, [cx, cy] + half])
+    centre, length, width, angle = _long_axis(pts)
+    half = 0.5 * length * np.array([np.cos(np.deg2rad(angle)), np.sin(np.deg2rad(angle))])
+    return bool(length >= STRAIGHT_ASPECT * width), length, np.array([centre - half, centre + half])
 
 
 def _erase_streaks(mask: np.ndarray) -> None:
@@ -134,12 +139,11 @@ def _blobs(piece: np.ndarray, x0: int, y0: int) -> list[tuple] | None:
     for k in range(1, n):
         pts = cv2.findNonZero((lab == k).astype(np.uint8))
         area = float(st[k, cv2.CC_STAT_AREA])
-        (cx, cy), (a, b), t = cv2.minAreaRect(pts)
-        long, short = max(a, b), max(1.0, min(a, b))
+        centre, long, short, angle = _long_axis(pts)
         solid = area >= PAIR_SOLID * max(1.0, cv2.contourArea(cv2.convexHull(pts)))
         if area < 6 or not solid or long >= STRAIGHT_ASPECT * short:
             return None
-        out.append(((cx + x0, cy + y0), long, short, t + (0.0 if a >= b else 90.0), area))
+        out.append((centre + (x0, y0), long, short, angle, area))
     return out
 
 
@@ -222,12 +226,12 @@ def _pieces(fg: np.ndarray) -> list[Piece]:
     return sorted((r for r in keep if r is not None), key=lambda r: -r.weight)
 
 
-def _passes(ends: np.ndarray, box, size: float) -> bool:
+def _passes(ends: np.ndarray, length: float, box, size: float) -> bool:
     """Whether a straight piece of light runs past the symbol's box at both ends and is `PASS_RATIO` times as
     long as the symbol: a light that passed across it (a broken-off stroke of the symbol has an end in it)."""
     m = 0.25 * size
     outside = [not (box[0] - m <= x <= box[2] + m and box[1] - m <= y <= box[3] + m) for x, y in ends]
-    return bool(all(outside) and np.hypot(*(ends[1] - ends[0])) > PASS_RATIO * size)
+    return bool(all(outside) and length > PASS_RATIO * size)
 
 
 def _inside(ends: np.ndarray, box) -> float:
@@ -246,7 +250,7 @@ def _joins_by_overlap(p: Piece, box, size: float) -> bool:
     if not p.straight:
         return True
     length = float(np.hypot(*(p.ends[1] - p.ends[0])))
-    return not _passes(p.ends, box, size) and (length <= size or _inside(p.ends, box) >= STREAK_INSIDE)
+    return not _passes(p.ends, length, box, size) and (length <= size or _inside(p.ends, box) >= STREAK_INSIDE)
 
 
 def _grow(keep: list[Piece], shape) -> tuple[int, int, int, int]:
