@@ -100,7 +100,9 @@ class Reader:
     #: 0.886 of the held-out symbols; 15: 1.09 % and 0.851 / 0.884; 20: 0.88 % and 0.848 / 0.882. The model
     #: before it: 10: 1.09 % and 0.862 / 0.866; 15: 0.91 % and 0.861 / 0.864; 20: 0.78 % and 0.856 / 0.861. The
     #: model of 2026-12-24 (bold trails, a car's two lamps; 9000 composites with lamp pairs among the clutter,
-    #: held-out 777): 10: 1.19 % and 0.849; 20: 0.97 % and 0.838; 30: 0.88 % and 0.835.
+    #: held-out 777): 10: 1.19 % and 0.849; 20: 0.97 % and 0.838; 30: 0.88 % and 0.835. The model of 2026-12-25
+    #: (2000 composites a class; 3000 clutter composites of seed 778, held-out 777, cached crops): 10: 0.87 % and
+    #: 0.863; 20: 0.70 % and 0.861; 30: 0.53 % and 0.857.
     NONE_PRIOR = 10.0
 
     @torch.inference_mode()

@@ -44,7 +44,7 @@ def register(sub) -> None:
 
     p = sub.add_parser("train-reader", help="train the reader CNN on the fast trail renderer")
     p.add_argument("--out", required=True, type=Path)
-    p.add_argument("--samples", type=int, default=1000, help="training samples per class")
+    p.add_argument("--samples", type=int, default=2000, help="training samples per class")
     p.add_argument("--epochs", type=int, default=10)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=2,
