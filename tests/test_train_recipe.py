@@ -198,3 +198,18 @@ def test_a_render_without_distractors_holds_no_lights_but_the_symbol():
 
     with_lights, without = found(True), found(False)
     assert with_lights >= 15 and without <= 5
+
+
+def test_train_reader_with_no_options_is_the_shipped_recipe():
+    """`dronelight train-reader --out PATH` trains as the shipped model's card says it was trained."""
+    import json
+    import shlex
+
+    from reader.cli import build_parser
+
+    card = json.loads((Path(__file__).resolve().parent.parent / "models" / "reader.json").read_text())
+    shipped = build_parser().parse_args(shlex.split(card["command"])[1:])
+    bare = build_parser().parse_args(["train-reader", "--out", str(shipped.out)])
+    keys = ("samples", "epochs", "seed", "threads")
+    assert {k: getattr(bare, k) for k in keys} == {k: getattr(shipped, k) for k in keys}
+    assert card["data"]["samples_per_class"] == bare.samples and card["epochs"] == bare.epochs

@@ -44,10 +44,11 @@ def register(sub) -> None:
 
     p = sub.add_parser("train-reader", help="train the reader CNN on the fast trail renderer")
     p.add_argument("--out", required=True, type=Path)
+    # the defaults are the shipped model's recipe (models/reader.json, `command`)
     p.add_argument("--samples", type=int, default=2000, help="training samples per class")
-    p.add_argument("--epochs", type=int, default=10)
+    p.add_argument("--epochs", type=int, default=20)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--threads", type=int, default=2,
+    p.add_argument("--threads", type=int, default=1,
                    help="torch threads while the trails are rendered beside training (1 is faster then); "
                         "once rendering is done, training uses every core")
     executor.add_arguments(p)  # where the training composites are rendered; training consumes their stream
