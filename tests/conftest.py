@@ -1,7 +1,8 @@
-"""Shared fixtures: where the paper's real recordings are, free loopback ports, the MQTT broker address and a
-private broker per test module."""
+"""Shared fixtures: where the paper's real recordings are, free loopback ports, the MQTT broker address, a
+private broker per test module, and the scripts of tools/ imported as modules."""
 from __future__ import annotations
 
+import importlib.util
 import os
 import socket
 from pathlib import Path
@@ -67,3 +68,17 @@ def broker(tmp_path_factory):
     b = Broker(tmp_path_factory.mktemp("mosquitto"))
     yield b
     b.stop()
+
+
+def _load_tool(name: str):
+    """tools/NAME.py imported as a module (tools/ is not a package), under a name of its own."""
+    spec = importlib.util.spec_from_file_location(f"{name}_under_test", ROOT / "tools" / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.fixture(scope="session")
+def load_tool():
+    """`load_tool("bench_glove_stream")`: a script of tools/ as a module."""
+    return _load_tool

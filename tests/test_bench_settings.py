@@ -1,5 +1,4 @@
 """`tools/bench_sim_to_real.py --set`: the constants a run may change, and the clear error for any other."""
-import importlib.util
 from pathlib import Path
 
 import pytest
@@ -11,11 +10,9 @@ TOOLS = Path(__file__).resolve().parent.parent / "tools"
 
 
 @pytest.fixture
-def bench(monkeypatch):
+def bench(monkeypatch, load_tool):
     monkeypatch.syspath_prepend(str(TOOLS))
-    spec = importlib.util.spec_from_file_location("bench_sim_to_real_under_test", TOOLS / "bench_sim_to_real.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = load_tool("bench_sim_to_real")
     # every setting is undone after the test
     for name in ("USE_DURATION", "SEQ_LEN"):
         monkeypatch.setattr(gestnet, name, getattr(gestnet, name))

@@ -1,21 +1,16 @@
 """tools/compare_readers.py reads every model on the very same composites."""
-import importlib.util
 from pathlib import Path
 
 import pytest
 
 from reader.cnn import Reader, ReaderNet
 
-TOOLS = Path(__file__).resolve().parent.parent / "tools"
 SHIPPED = Path(__file__).resolve().parent.parent / "models" / "reader.safetensors"
 
 
 @pytest.fixture(scope="module")
-def tool():
-    spec = importlib.util.spec_from_file_location("compare_readers_under_test", TOOLS / "compare_readers.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+def tool(load_tool):
+    return load_tool("compare_readers")
 
 
 def test_the_same_model_twice_scores_the_same_and_an_untrained_one_scores_worse(tool, tmp_path):

@@ -196,21 +196,16 @@ def test_segmenter_cuts_by_flex_and_by_motion_energy():
 
 
 def test_without_a_flex_column_real_letters_are_cut_one_by_one_on_a_noisy_glove_resting_in_new_poses(
-        recordings_dir, streams_dir):
+        recordings_dir, streams_dir, load_tool):
     """The paper's letters with rests of 1.5-3 s between them: the hand rests where the letter left it, then
     moves to the next letter's start pose, with 0.5, 1 and 2 times the rest noise of the paper's own glove
     stream (its first second and its quiet end). The old segmenter measured the motion from the pose at the
     start and ended a gesture below a fixed 0.05 g: on this glove it never ended, and every stream came out
     as one piece."""
-    import importlib.util
-
     from painter.gesture import default_model
 
     # the streams of tools/bench_glove_stream.py, which measures this over more of them
-    path = Path(__file__).resolve().parent.parent / "tools" / "bench_glove_stream.py"
-    spec = importlib.util.spec_from_file_location("bench_glove_stream_under_test", path)
-    bench = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(bench)
+    bench = load_tool("bench_glove_stream")
     noise = bench.rest_noise(streams_dir)
     real, model, read = load_folder(recordings_dir), default_model(), []
     rng = np.random.default_rng(3)
