@@ -447,13 +447,33 @@ def train_rf(recs, seed: int = 0, n_estimators: int = 200, max_depth: int | None
     return GestureModel(pipe, classes, threshold, card, "rf")
 
 
+#: the share of training draws that are the user's own (real) recordings, however many simulated gestures
+#: beside them. A fixed weight per recording (10 until 2026-12-25) made 5 recordings 4 % of a 5-letter model
+#: of 100 simulated users but 49 recordings 0.14 % of the shipped model of 6000 users, which then read the
+#: writer's unseen recordings as Q: 0.75 / 0.89 of them on two splits, against 0.92 / 0.94 at 5 %
+#: (docs/notes/gesture.md, "The user's recordings drawn a twentieth of the time")
+REAL_SHARE = 0.05
+
+
+def real_weight(n_real: int, n_simulated: int, share: float = REAL_SHARE) -> float:
+    """The sampling weight of one real recording among `n_simulated` simulated gestures (weight 1 each) that
+    makes the real ones `share` of the draws; never below 1 (a real recording counts at least as much as a
+    simulated one)."""
+    if not 0 <= share < 1:
+        raise ValueError(f"real share must be in [0, 1), got {share}")
+    if n_real == 0 or n_simulated == 0:
+        return 1.0
+    return max(1.0, share * n_simulated / ((1 - share) * n_real))
+
+
 def train_strong(recs, seed: int = 0, negatives=(), epochs: int = 20, width: int = 64, frr: float = 0.01,
-                 real_weight: float = 1.0, card: dict | None = None, progress=None, calibration=None,
+                 real_share: float = REAL_SHARE, card: dict | None = None, progress=None, calibration=None,
                  canonical: bool = True, context: int | None = None) -> GestureModel:
-    """The user-independent CNN (`painter.gestnet`); recordings that are not synthetic weigh `real_weight`
-    times more. The rejection threshold is the `frr` quantile of the best symbol probability on
-    `calibration` (gestures of users left out of training; label None = not a gesture), or, without it, on
-    10 % of the gestures held out of training (same users: an optimistic calibration)."""
+    """The user-independent CNN (`painter.gestnet`); the recordings that are not synthetic (the user's own)
+    are drawn `real_share` of the time among the simulated ones (`real_weight`). The rejection threshold is
+    the `frr` quantile of the best symbol probability on `calibration` (gestures of users left out of
+    training; label None = not a gesture), or, without it, on 10 % of the gestures held out of training (same
+    users: an optimistic calibration)."""
     from . import gestnet
 
     X, y = _with_negatives(recs, negatives)
@@ -464,8 +484,9 @@ def train_strong(recs, seed: int = 0, negatives=(), epochs: int = 20, width: int
     val = rng.random(len(y)) < 0.1 if len(y) >= 50 and not calibration else np.zeros(len(y), bool)
     raw, dur = gestnet.raw_sequences(X)
     real = np.array([not str(r.source).startswith("synthetic") for r in X])
-    w = np.where(real, real_weight, 1.0)
     tr = ~val
+    weight = real_weight(int((real & tr).sum()), int((~real & tr).sum()), real_share)
+    w = np.where(real, weight, 1.0)
     net = gestnet.fit(raw[tr], dur[tr], yi[tr], len(classes), w[tr], epochs=epochs, width=width, seed=seed,
                       progress=progress, canonical=canonical, context=context)
     cal = calibration or [X[i] for i in np.flatnonzero(val)]
@@ -473,7 +494,8 @@ def train_strong(recs, seed: int = 0, negatives=(), epochs: int = 20, width: int
     threshold, stats = _calibrated(net, classes, cal, cal_y, frr)
     card = dict(card or {}, model="strong", seed=seed, width=width, context=net.context, epochs=epochs,
                 canonical=canonical,
-                n_train=int(tr.sum()), n_negatives=len(negatives), n_real=int(real.sum()), real_weight=real_weight,
+                n_train=int(tr.sum()), n_negatives=len(negatives), n_real=int(real.sum()), real_share=real_share,
+                real_weight=round(weight, 3),
                 **stats,
                 calibration=(f"{'users left out of training' if calibration else '10% held out'}, "
                              f"false rejection {frr}"))

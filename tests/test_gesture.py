@@ -360,6 +360,35 @@ def test_cli_synth_train_eval_classify(tmp_path, capsys):
     rc, _, err = run("gesture", "train", "--out", tmp_path / "c.safetensors", "--synthetic-users", "2",
                      "--letters", "SO", "--context", "9")
     assert rc == 2 and "--context" in err and not (tmp_path / "c.safetensors").exists()
+    for share in ("1", "-0.1"):
+        rc, _, err = run("gesture", "train", "--out", tmp_path / "c.safetensors", "--synthetic-users", "2",
+                         "--letters", "SO", "--real-share", share)
+        assert rc == 2 and "--real-share" in err and not (tmp_path / "c.safetensors").exists()
+    rc, _, _ = run("gesture", "train", "--out", tmp_path / "c.safetensors", "--data", out, "--synthetic-users", "2",
+                   "--letters", "SO", "--epochs", "1", "--real-share", "0.5", "--json")
+    card = json.loads((tmp_path / "c.json").read_text())  # 12 recordings from files among 2 x 2 x 2 + 100 simulated
+    assert rc == 0 and card["real_share"] == 0.5 and card["n_real"] == 12
+    assert card["real_weight"] == pytest.approx(0.5 * 108 / (0.5 * 12), abs=1e-3)
+
+
+@pytest.mark.parametrize("n_real,n_sim", [(5, 1250), (49, 285_000), (13, 47_500), (3, 600)])
+def test_the_users_recordings_are_drawn_their_share_of_the_time_however_many_simulated(n_real, n_sim):
+    """49 recordings beside 6000 simulated users are drawn as often, as a share, as 5 beside 100: with a fixed
+    weight of 10 they were 0.17 % of the shipped model's draws and 3.8 % of a 5-letter model's."""
+    from painter.gesture import REAL_SHARE, real_weight
+
+    w = real_weight(n_real, n_sim)
+    assert n_real * w / (n_real * w + n_sim) == pytest.approx(REAL_SHARE)
+    assert real_weight(n_real, n_sim, 0.2) > w
+
+
+def test_a_real_recording_never_weighs_less_than_a_simulated_one():
+    from painter.gesture import real_weight
+
+    assert real_weight(40, 100) == 1.0  # 40 of 140 is already more than 5 %
+    assert real_weight(0, 100) == real_weight(5, 0) == 1.0
+    with pytest.raises(ValueError):
+        real_weight(5, 100, 1.0)
 
 
 def test_gravity_frame_puts_the_mean_on_z_and_keeps_every_sample_length():
@@ -448,7 +477,7 @@ def test_a_new_user_with_one_recording_per_letter_beats_the_1nn_baseline(recordi
     baseline = np.mean(knn.predict(feature_matrix(rest)) == np.array([r.label for r in rest]))
     sim = synthetic_dataset("SKOLJ", users=20, per_user=1, seed=5)
     model = train_strong(sim + first, negatives=synthetic_non_gestures(20, seed=6, symbols="SKOLJ"), epochs=10,
-                         width=16, seed=0, real_weight=10.0)
+                         width=16, seed=0)
     assert model.exemplars is not None and len(model.exemplars[1]) == len(first)
     acc = evaluate(model, rest)["accuracy"]
     assert acc > baseline + 0.03, (acc, baseline)

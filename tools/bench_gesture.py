@@ -5,7 +5,7 @@
 
 Rows: the paper's protocol on the shared recordings; a strong model trained on simulated users only and
 tested on the shared real recordings (sim-to-real); one-shot and three-shot adaptation (recordings 1, or
-1-3, of each letter plus simulated users, real weight 10 as `gesture train`; tested on the other shared
+1-3, of each letter plus simulated users, drawn 5 % of the time as `gesture train` does; tested on the other shared
 recordings; the user's recordings act as DTW exemplars) beside the 1-nearest-
 neighbour baseline on the 30 paper features; a letter recorded once among letters recorded eight times
 (S, K, O, L in turn: what the shipped model knows of J); accuracy on simulated users left out of training (SKOLJ, and
@@ -87,8 +87,7 @@ def simulated_rows(real, skolj, users: int, epochs: int, seed: int, log) -> dict
 
     def adapted(user):
         """A strong model of the simulated users plus the user's recordings, as `gesture train` weighs them."""
-        return train_strong(sim + user, negatives=neg, epochs=epochs, seed=seed, real_weight=10.0,
-                            calibration=calib)
+        return train_strong(sim + user, negatives=neg, epochs=epochs, seed=seed, calibration=calib)
 
     for shots, name in ((1, "one-shot"), (3, "three-shot")):
         log(f"{name} ...")

@@ -72,7 +72,9 @@ def register(sub) -> None:
                    help="rf (the paper's random forest) or strong (the CNN); default from --out: .safetensors "
                         "means strong, anything else rf")
     p.add_argument("--epochs", type=int, default=20, help="strong model: training epochs")
-    p.add_argument("--real-weight", type=float, default=10.0, help="strong model: weight of a real recording")
+    p.add_argument("--real-share", type=float, default=None,
+                   help="strong model: the share of training draws that are the --data recordings, among the "
+                        "simulated ones (default 0.05)")
     p.add_argument("--context", type=int, default=None,
                    help="strong model: dilated blocks that let the network see the whole gesture (default 2; 0: "
                         "the four plain blocks of the models before 2026-12-20)")
@@ -239,8 +241,8 @@ def cmd_train(args) -> int:
 
     if args.synthetic_users < 0 or (args.negatives is not None and args.negatives < 0):
         raise InputError("--synthetic-users and --negatives must be >= 0")
-    if not args.real_weight > 0:
-        raise InputError(f"--real-weight must be > 0, got {args.real_weight:g}")
+    if args.real_share is not None and not 0 <= args.real_share < 1:
+        raise InputError(f"--real-share must be in [0, 1), got {args.real_share:g}")
     suffix = args.out.suffix.lower()
     if args.model is None:
         args.model = "strong" if suffix == ".safetensors" else "rf"
@@ -271,7 +273,9 @@ def cmd_train(args) -> int:
         n_cal = max(4, args.synthetic_users // 10) if args.synthetic_users else 0
         calibration = _calibration_users(letters, n_cal, args.seed) if n_cal else None
         card["data"]["calibration_users"] = n_cal
-        kw.update(epochs=args.epochs, real_weight=args.real_weight, calibration=calibration, context=args.context)
+        kw.update(epochs=args.epochs, calibration=calibration, context=args.context)
+        if args.real_share is not None:
+            kw["real_share"] = args.real_share
         if not args.json:
             kw["progress"] = lambda ep, loss: info(f"epoch {ep}/{args.epochs} loss {loss:.3f}")
     model = train(recs, model=args.model, seed=args.seed, negatives=negatives, **kw)
