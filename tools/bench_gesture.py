@@ -12,7 +12,8 @@ neighbour baseline on the 30 paper features; a letter recorded once among letter
 all symbols with the shipped model, and for all symbols split by how fluently the user joins movements,
 160 other users); rejection of simulated non-gestures and false rejections of real
 letters; gloves whose board sits at a random orientation, before and after `gesture mount`; milliseconds per
-gesture. Timings on a shared machine are inflated. The sim-to-real row moves by
+gesture; with `--writer-users N`, the shipped recipe at N simulated users trained on some of the writer's
+recordings and tested on his others. Timings on a shared machine are inflated. The sim-to-real row moves by
 about 0.1 from seed to seed; to tell whether a change helps it, use `tools/bench_sim_to_real.py` (20 seeds).
 """
 import argparse
@@ -201,6 +202,47 @@ def shipped_rows(shipped, real, seed: int) -> dict:
     return rows
 
 
+def writer_rows(data: Path, users: int, log) -> dict:
+    """How the shipped model may read recordings of the writer that it was not trained on (it was trained on all
+    the shared ones): the command in its card, with `users` simulated users instead of its own number, trained on
+    recordings 1-3 (then 4-6) of each letter, and whole a letter recorded 3 times or fewer (J), then tested on
+    the other shared recordings, all 38 symbols to choose from."""
+    import contextlib
+    import io
+    import shlex
+    import shutil
+    import tempfile
+    from collections import Counter
+
+    from reader.cli import main as cli
+
+    argv = shlex.split(json.loads((ROOT / "models" / "gesture.json").read_text())["command"])[1:]
+    real = load_folder(data)
+    counts = Counter(r.label for r in real)
+    rows = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for first in (1, 4):
+            train = [r for r in real if counts[r.label] <= 3 or first <= _number(r) <= first + 2]
+            test = [r for r in real if not any(r is t for t in train)]
+            train_dir, out = Path(tmp) / f"train{first}", Path(tmp) / f"m{first}.safetensors"
+            train_dir.mkdir()
+            for r in train:
+                shutil.copy(r.source, train_dir)
+            args = list(argv)
+            for flag, value in (("--out", out), ("--data", train_dir), ("--synthetic-users", users)):
+                args[args.index(flag) + 1] = str(value)
+            log(f"the shipped recipe at {users} users on recordings {first}-{first + 2} ...")
+            with contextlib.redirect_stdout(io.StringIO()):  # its --json summary is not this bench's output
+                rc = cli(args)
+            if rc != 0:
+                raise SystemExit(f"gesture train failed: {shlex.join(args)}")
+            res = evaluate(GestureModel.load(out), test)
+            rows[f"writer's unseen recordings, shipped recipe at {users} users, trained on {first}-{first + 2}"] = {
+                "value": res["accuracy"], "n": res["n"], "rejected": res["rejected"],
+                "note": json.dumps(res["confusion"])}
+    return rows
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--users", type=int, default=100, help="simulated users for training")
@@ -212,6 +254,9 @@ def main() -> int:
                     "(the figure is their mean)")
     ap.add_argument("--model", type=Path, default=None, help="the shipped model's rows for this model instead")
     ap.add_argument("--shipped-only", action="store_true", help="only the shipped model's rows")
+    ap.add_argument("--writer-users", type=int, default=0, help="also train the shipped recipe at this many "
+                    "simulated users on some of the writer's recordings and read the others (about 10 min a "
+                    "split on one core at 1000; 0: skip)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     log = (lambda *a: None) if args.json else (lambda *a: print(*a, file=sys.stderr, flush=True))
@@ -230,6 +275,8 @@ def main() -> int:
 
     log("all symbols, shipped model ...")
     rows.update(shipped_rows(default_model() if args.model is None else GestureModel.load(args.model), real, args.seed))
+    if args.writer_users:
+        rows.update(writer_rows(args.data, args.writer_users, log))
 
     result = {"rows": rows, "targets": TARGETS, "users": args.users, "epochs": args.epochs, "seed": args.seed}
     if args.json:
