@@ -448,10 +448,11 @@ def train_rf(recs, seed: int = 0, n_estimators: int = 200, max_depth: int | None
 
 
 #: the share of training draws that are the user's own (real) recordings, however many simulated gestures
-#: beside them. A fixed weight per recording (10 until 2026-12-25) made 5 recordings 4 % of a 5-letter model
-#: of 100 simulated users but 49 recordings 0.14 % of the shipped model of 6000 users, which then read the
-#: writer's unseen recordings as Q: 0.75 / 0.89 of them on two splits, against 0.92 / 0.94 at 5 %
-#: (docs/notes/gesture.md, "The user's recordings drawn a twentieth of the time")
+#: beside them. A fixed weight per recording (10 until 2026-12-25) made 5 recordings 3.8 % of a 5-letter model
+#: of 100 simulated users but 49 recordings 0.17 % of the shipped model of 6000 users, whose command (at 1000
+#: users) then read the writer's recordings it was not trained on as Q: 0.75 / 0.75 of them on two splits,
+#: against 0.92 / 0.92 at 5 % (`tools/bench_gesture.py --writer-users 1000`; docs/notes/gesture.md, "the
+#: user's recordings drawn a twentieth of the time")
 REAL_SHARE = 0.05
 
 

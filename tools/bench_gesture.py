@@ -5,9 +5,9 @@
 
 Rows: the paper's protocol on the shared recordings; a strong model trained on simulated users only and
 tested on the shared real recordings (sim-to-real); one-shot and three-shot adaptation (recordings 1, or
-1-3, of each letter plus simulated users, drawn 5 % of the time as `gesture train` does; tested on the other shared
-recordings; the user's recordings act as DTW exemplars) beside the 1-nearest-
-neighbour baseline on the 30 paper features; a letter recorded once among letters recorded eight times
+1-3, of each letter plus simulated users, drawn 5 % of the time as `gesture train` draws them; tested on the
+other shared recordings; the user's recordings act as DTW exemplars) beside the 1-nearest-neighbour baseline
+on the 30 paper features; a letter recorded once among letters recorded eight times
 (S, K, O, L in turn: what the shipped model knows of J); accuracy on simulated users left out of training (SKOLJ, and
 all symbols with the shipped model, and for all symbols split by how fluently the user joins movements,
 160 other users); rejection of simulated non-gestures and false rejections of real
