@@ -20,6 +20,7 @@ def test_every_model_has_a_card():
 def test_the_cards_command_writes_this_model_from_data_a_clone_has(card_path):
     card = json.loads(card_path.read_text())
     commands = [card["command"], *card.get("reproduce", [])]
+    parsed = []
     for command in commands:
         argv = shlex.split(command)
         assert argv[0] == "dronelight"
@@ -28,6 +29,6 @@ def test_the_cards_command_writes_this_model_from_data_a_clone_has(card_path):
         for folder in getattr(args, "data", None) or []:
             assert not Path(folder).is_absolute(), f"{folder}: a path of one machine, not the clone's"
             assert (ROOT / folder).is_dir(), folder
-    if "folders" in card.get("data", {}):  # the card's data is the command's data
-        args = build_parser().parse_args(shlex.split(card["command"])[1:])
-        assert card["data"]["folders"] == [str(f) for f in args.data]
+        parsed.append(args)
+    if "folders" in card.get("data", {}):  # the card's data is its command's data
+        assert card["data"]["folders"] == [str(f) for f in parsed[0].data]

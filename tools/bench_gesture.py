@@ -222,8 +222,9 @@ def writer_rows(data: Path, users: int, log) -> dict:
     rows = {}
     with tempfile.TemporaryDirectory() as tmp:
         for first in (1, 4):
-            train = [r for r in real if counts[r.label] <= 3 or first <= _number(r) <= first + 2]
-            test = [r for r in real if not any(r is t for t in train)]
+            in_train = [counts[r.label] <= 3 or first <= _number(r) <= first + 2 for r in real]
+            train = [r for r, keep in zip(real, in_train) if keep]
+            test = [r for r, keep in zip(real, in_train) if not keep]
             train_dir, out = Path(tmp) / f"train{first}", Path(tmp) / f"m{first}.safetensors"
             train_dir.mkdir()
             for r in train:
