@@ -26,6 +26,12 @@ SMOOTH = 0.0
 #: training augmentation: sensor rotation (deg), per-axis gain spread, noise (g), crop of either end (fraction),
 #: time warp strength (0..1), log-duration jitter
 AUG = {"rot": 20.0, "axis_scale": 0.0, "noise": 0.0, "crop": 0.08, "pad": 0.0, "warp": 0.0, "dur": 0.0}
+#: the augmentation of the user's own recordings (the real ones among the simulated): one recording of a symbol
+#: must stand for every way its writer draws it, so it is warped in time, paced, turned and scaled more than a
+#: simulated gesture, whose simulator already varies all of that. The shipped recipe at 1000 users read the
+#: writer's other recordings of a letter recorded once (as his J is) S 0.55 -> 0.73 and K 0.27 -> 0.64 with it
+#: (docs/notes/gesture.md, 2026-12-25, "A letter recorded once")
+AUG_USER = dict(AUG, rot=30.0, axis_scale=0.15, crop=0.12, pad=0.04, warp=0.6, dur=0.15)
 
 
 def raw_sequences(recs) -> tuple[np.ndarray, np.ndarray]:
@@ -137,7 +143,7 @@ class GestureEnsemble(nn.Module):
         return p.clamp_min(1e-12).log()
 
 
-def _random_rotations(b: int, max_deg: float, gen: torch.Generator) -> torch.Tensor:
+def _random_rotations(b: int, max_deg, gen: torch.Generator) -> torch.Tensor:
     axis = torch.randn(b, 3, generator=gen)
     axis = axis / axis.norm(dim=1, keepdim=True)
     ang = torch.deg2rad(torch.rand(b, generator=gen) * max_deg)
@@ -148,19 +154,27 @@ def _random_rotations(b: int, max_deg: float, gen: torch.Generator) -> torch.Ten
     return torch.eye(3) + s * kx + (1 - c) * kx @ kx
 
 
-def augment(raw: torch.Tensor, dur: torch.Tensor, gen: torch.Generator, canonical: bool = False):
-    """A randomly changed copy of a batch: rotation, amplitude of the motion, crop of either end."""
+def augment(raw: torch.Tensor, dur: torch.Tensor, gen: torch.Generator, canonical: bool = False,
+            user: torch.Tensor | None = None):
+    """A randomly changed copy of a batch: rotation, amplitude of the motion, crop of either end (`AUG`); the
+    gestures where the boolean `user` is set (the user's own recordings) by `AUG_USER`. The random draws do not
+    depend on `user`, so a batch without the user's recordings comes out as it always did."""
     b = raw.shape[0]
-    x = _random_rotations(b, AUG["rot"], gen) @ raw
+    if user is None or not bool(user.any()):
+        a = {k: torch.full((b,), float(v)) for k, v in AUG.items()}
+    else:
+        a = {k: torch.where(user, float(AUG_USER[k]), float(v)) for k, v in AUG.items()}
+    x = _random_rotations(b, a["rot"], gen) @ raw
     mean = x.mean(dim=2, keepdim=True)
     x = mean + (x - mean) * (0.8 + 0.45 * torch.rand(b, 1, 1, generator=gen))
-    x = x * (1 + AUG["axis_scale"] * torch.randn(b, 3, 1, generator=gen))  # axes of the motion not equally strong
-    x = x + AUG["noise"] * torch.rand(b, 1, 1, generator=gen) * torch.randn(x.shape, generator=gen)
+    # axes of the motion not equally strong
+    x = x * (1 + a["axis_scale"].view(b, 1, 1) * torch.randn(b, 3, 1, generator=gen))
+    x = x + a["noise"].view(b, 1, 1) * torch.rand(b, 1, 1, generator=gen) * torch.randn(x.shape, generator=gen)
     # crop either end (clasp late, released early) or pad it with the hand still (clasp early, released late)
-    start = torch.rand(b, generator=gen) * (AUG["crop"] + AUG["pad"]) - AUG["pad"]
-    end = 1 - torch.rand(b, generator=gen) * (AUG["crop"] + AUG["pad"]) + AUG["pad"]
-    warp = (torch.rand(b, 2, generator=gen) * 2 - 1) * AUG["warp"] * 0.5
-    dur = dur * torch.exp(AUG["dur"] * torch.randn(b, generator=gen))
+    start = torch.rand(b, generator=gen) * (a["crop"] + a["pad"]) - a["pad"]
+    end = 1 - torch.rand(b, generator=gen) * (a["crop"] + a["pad"]) + a["pad"]
+    warp = (torch.rand(b, 2, generator=gen) * 2 - 1) * a["warp"].view(b, 1) * 0.5
+    dur = dur * torch.exp(a["dur"] * torch.randn(b, generator=gen))
     return network_input(x, dur, start, end, warp, canonical)
 
 
@@ -197,13 +211,14 @@ class _AdamW:
 
 def fit(raw: np.ndarray, dur: np.ndarray, y: np.ndarray, n_classes: int, weights: np.ndarray | None = None,
         epochs: int = 20, width: int = 64, seed: int = 0, batch: int = 128, progress=None,
-        canonical: bool = False, context: int | None = None) -> GestureNet:
+        canonical: bool = False, context: int | None = None, user: np.ndarray | None = None) -> GestureNet:
     """Train a GestureNet (`context` dilated blocks, default `CONTEXT`) with AdamW and a one-cycle schedule on
-    augmented batches."""
+    augmented batches; the rows where the boolean `user` is set (the user's own recordings) by `AUG_USER`."""
     torch.manual_seed(seed)
     gen = torch.Generator().manual_seed(seed)
     net = GestureNet(n_classes, width, canonical, CONTEXT if context is None else context)
     raw_t, dur_t, y_t = torch.from_numpy(raw), torch.from_numpy(dur), torch.from_numpy(y.astype(np.int64))
+    user_t = torch.zeros(len(y), dtype=torch.bool) if user is None else torch.from_numpy(np.asarray(user, bool))
     w_t = torch.ones(len(y)) if weights is None else torch.from_numpy(weights.astype(np.float32))
     steps = max(1, int(np.ceil(len(y) / batch)))
     opt = _AdamW(list(net.parameters()), weight_decay=1e-3)
@@ -214,7 +229,7 @@ def fit(raw: np.ndarray, dur: np.ndarray, y: np.ndarray, n_classes: int, weights
         order = torch.multinomial(w_t, len(y), replacement=True, generator=gen)  # weighted resampling
         for k in range(steps):
             idx = order[k * batch:(k + 1) * batch]
-            loss = lossf(net(augment(raw_t[idx], dur_t[idx], gen, canonical)), y_t[idx]).mean()
+            loss = lossf(net(augment(raw_t[idx], dur_t[idx], gen, canonical, user_t[idx])), y_t[idx]).mean()
             net.zero_grad(set_to_none=True)
             loss.backward()
             opt.step(_one_cycle(step, total, 3e-3))

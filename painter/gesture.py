@@ -489,14 +489,14 @@ def train_strong(recs, seed: int = 0, negatives=(), epochs: int = 20, width: int
     weight = real_weight(int((real & tr).sum()), int((~real & tr).sum()), real_share)
     w = np.where(real, weight, 1.0)
     net = gestnet.fit(raw[tr], dur[tr], yi[tr], len(classes), w[tr], epochs=epochs, width=width, seed=seed,
-                      progress=progress, canonical=canonical, context=context)
+                      progress=progress, canonical=canonical, context=context, user=real[tr])
     cal = calibration or [X[i] for i in np.flatnonzero(val)]
     cal_y = _labels(calibration) if calibration else y[val]
     threshold, stats = _calibrated(net, classes, cal, cal_y, frr)
     card = dict(card or {}, model="strong", seed=seed, width=width, context=net.context, epochs=epochs,
                 canonical=canonical,
                 n_train=int(tr.sum()), n_negatives=len(negatives), n_real=int(real.sum()), real_share=real_share,
-                real_weight=round(weight, 3),
+                real_weight=round(weight, 3), user_augmentation=dict(gestnet.AUG_USER),
                 **stats,
                 calibration=(f"{'users left out of training' if calibration else '10% held out'}, "
                              f"false rejection {frr}"))

@@ -369,6 +369,9 @@ def test_cli_synth_train_eval_classify(tmp_path, capsys):
     card = json.loads((tmp_path / "c.json").read_text())  # 12 recordings from files among 2 x 2 x 2 + 100 simulated
     assert rc == 0 and card["real_share"] == 0.5 and card["n_real"] == 12
     assert card["real_weight"] == pytest.approx(0.5 * 108 / (0.5 * 12), abs=1e-3)
+    from painter.gestnet import AUG_USER
+
+    assert card["user_augmentation"] == AUG_USER
 
 
 @pytest.mark.parametrize("n_real,n_sim", [(5, 1250), (49, 285_000), (13, 47_500), (3, 600)])
@@ -380,6 +383,33 @@ def test_the_users_recordings_are_drawn_their_share_of_the_time_however_many_sim
     w = real_weight(n_real, n_sim)
     assert n_real * w / (n_real * w + n_sim) == pytest.approx(REAL_SHARE)
     assert real_weight(n_real, n_sim, 0.2) > w
+
+
+def test_the_users_own_recordings_are_augmented_more_and_the_simulated_ones_as_before(recordings_dir):
+    """One recording of a letter must stand for every way its writer draws it (`gestnet.AUG_USER`): a real S
+    augmented as the user's varies more in its timing and its length than augmented as a simulated gesture,
+    and the simulated gestures of a batch come out the same with or without the user's recordings beside them
+    (the random draws do not depend on which rows are the user's)."""
+    import torch
+
+    from painter import gestnet
+
+    raw, dur = gestnet.raw_sequences(load_folder(recordings_dir)[:1] * 400)
+    raw, dur = torch.from_numpy(raw), torch.from_numpy(dur)
+
+    def draws(user: bool):
+        mask = torch.full((len(dur),), user)
+        return gestnet.augment(raw, dur, torch.Generator().manual_seed(5), True, mask)
+
+    plain, own = draws(False), draws(True)
+    assert torch.equal(plain, gestnet.augment(raw, dur, torch.Generator().manual_seed(5), True))
+    spread = lambda x: float(x[:, :3].std(dim=0).mean())  # noqa: E731  the motion channels, draw to draw
+    assert spread(own) > 1.3 * spread(plain)
+    assert float(own[:, 7, 0].std()) > 2 * float(plain[:, 7, 0].std())  # log duration
+    mixed = torch.zeros(len(dur), dtype=torch.bool)
+    mixed[::3] = True
+    both = gestnet.augment(raw, dur, torch.Generator().manual_seed(5), True, mixed)
+    assert torch.equal(both[~mixed], plain[~mixed]) and not torch.equal(both[mixed], plain[mixed])
 
 
 def test_a_real_recording_never_weighs_less_than_a_simulated_one():

@@ -13,7 +13,8 @@ all symbols with the shipped model, and for all symbols split by how fluently th
 160 other users); rejection of simulated non-gestures and false rejections of real
 letters; gloves whose board sits at a random orientation, before and after `gesture mount`; milliseconds per
 gesture; with `--writer-users N`, the shipped recipe at N simulated users trained on some of the writer's
-recordings and tested on his others. Timings on a shared machine are inflated. The sim-to-real row moves by
+recordings and tested on his others (recordings 1-3 or 4-6 of each letter; or one letter recorded once, as
+his J is). Timings on a shared machine are inflated. The sim-to-real row moves by
 about 0.1 from seed to seed; to tell whether a change helps it, use `tools/bench_sim_to_real.py` (20 seeds).
 """
 import argparse
@@ -202,43 +203,53 @@ def shipped_rows(shipped, real, seed: int) -> dict:
     return rows
 
 
+def writer_splits(real) -> dict:
+    """Which of the writer's recordings each writer row trains on (a boolean a recording): recordings 1-3 (then
+    4-6) of each letter, and whole a letter recorded 3 times or fewer (J); then each letter recorded often
+    (S, K, O, L) recorded once, its recording 1, beside all the others: what the shipped model knows of his J."""
+    from collections import Counter
+
+    counts = Counter(r.label for r in real)
+    splits = {f"trained on {first}-{first + 2}": [counts[r.label] <= 3 or first <= _number(r) <= first + 2
+                                                  for r in real] for first in (1, 4)}
+    for letter in sorted(c for c, n in counts.items() if n > 3):
+        splits[f"{letter} recorded once, the others all"] = [r.label != letter or _number(r) == 1 for r in real]
+    return splits
+
+
 def writer_rows(data: Path, users: int, log) -> dict:
     """How the shipped model may read recordings of the writer that it was not trained on (it was trained on all
     the shared ones): the command in its card, with `users` simulated users instead of its own number, trained on
-    recordings 1-3 (then 4-6) of each letter, and whole a letter recorded 3 times or fewer (J), then tested on
-    the other shared recordings, all 38 symbols to choose from."""
+    each of `writer_splits` and tested on the other shared recordings, all 38 symbols to choose from."""
     import contextlib
     import io
     import shlex
     import shutil
     import tempfile
-    from collections import Counter
 
     from reader.cli import main as cli
 
     argv = shlex.split(json.loads((ROOT / "models" / "gesture.json").read_text())["command"])[1:]
     real = load_folder(data)
-    counts = Counter(r.label for r in real)
     rows = {}
     with tempfile.TemporaryDirectory() as tmp:
-        for first in (1, 4):
-            in_train = [counts[r.label] <= 3 or first <= _number(r) <= first + 2 for r in real]
+        for k, (name, in_train) in enumerate(writer_splits(real).items()):
             train = [r for r, keep in zip(real, in_train) if keep]
             test = [r for r, keep in zip(real, in_train) if not keep]
-            train_dir, out = Path(tmp) / f"train{first}", Path(tmp) / f"m{first}.safetensors"
+            train_dir, out = Path(tmp) / f"train{k}", Path(tmp) / f"m{k}.safetensors"
             train_dir.mkdir()
             for r in train:
                 shutil.copy(r.source, train_dir)
             args = list(argv)
             for flag, value in (("--out", out), ("--data", train_dir), ("--synthetic-users", users)):
                 args[args.index(flag) + 1] = str(value)
-            log(f"the shipped recipe at {users} users on recordings {first}-{first + 2} ...")
+            log(f"the shipped recipe at {users} users, {name} ...")
             with contextlib.redirect_stdout(io.StringIO()):  # its --json summary is not this bench's output
                 rc = cli(args)
             if rc != 0:
                 raise SystemExit(f"gesture train failed: {shlex.join(args)}")
             res = evaluate(GestureModel.load(out), test)
-            rows[f"writer's unseen recordings, shipped recipe at {users} users, trained on {first}-{first + 2}"] = {
+            rows[f"writer's unseen recordings, shipped recipe at {users} users, {name}"] = {
                 "value": res["accuracy"], "n": res["n"], "rejected": res["rejected"],
                 "note": json.dumps(res["confusion"])}
     return rows
@@ -256,8 +267,8 @@ def main() -> int:
     ap.add_argument("--model", type=Path, default=None, help="the shipped model's rows for this model instead")
     ap.add_argument("--shipped-only", action="store_true", help="only the shipped model's rows")
     ap.add_argument("--writer-users", type=int, default=0, help="also train the shipped recipe at this many "
-                    "simulated users on some of the writer's recordings and read the others (about 10 min a "
-                    "split on one core at 1000; 0: skip)")
+                    "simulated users on some of the writer's recordings and read the others (6 splits, about "
+                    "10 min each on one core at 1000; 0: skip)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     log = (lambda *a: None) if args.json else (lambda *a: print(*a, file=sys.stderr, flush=True))
