@@ -28,9 +28,11 @@ SMOOTH = 0.0
 AUG = {"rot": 20.0, "axis_scale": 0.0, "noise": 0.0, "crop": 0.08, "pad": 0.0, "warp": 0.0, "dur": 0.0}
 #: the augmentation of the user's own recordings (the real ones among the simulated): one recording of a symbol
 #: must stand for every way its writer draws it, so it is warped in time, paced, turned and scaled more than a
-#: simulated gesture, whose simulator already varies all of that. The shipped recipe at 1000 users read the
-#: writer's other recordings of a letter recorded once (as his J is) S 0.55 -> 0.73 and K 0.27 -> 0.64 with it
-#: (docs/notes/gesture.md, 2026-12-25, "A letter recorded once")
+#: simulated gesture, whose simulator already varies all of that. The shipped recipe at 1000 users
+#: (`tools/bench_gesture.py --writer-users 1000`) read the writer's other recordings of a letter recorded once
+#: (as his J is) S 0.55 -> 0.73, K 0.27 -> 0.64, O 0.91 -> 0.64, L 1.00 -> 1.00 with it, and his recordings it
+#: was not trained on beside 3 of each letter 0.917 -> 1.000 (docs/notes/gesture.md, 2026-12-25, "A letter
+#: recorded once")
 AUG_USER = dict(AUG, rot=30.0, axis_scale=0.15, crop=0.12, pad=0.04, warp=0.6, dur=0.15)
 
 
