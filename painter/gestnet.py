@@ -162,10 +162,8 @@ def augment(raw: torch.Tensor, dur: torch.Tensor, gen: torch.Generator, canonica
     gestures where the boolean `user` is set (the user's own recordings) by `AUG_USER`. The random draws do not
     depend on `user`, so a batch without the user's recordings comes out as it always did."""
     b = raw.shape[0]
-    if user is None or not bool(user.any()):
-        a = {k: torch.full((b,), float(v)) for k, v in AUG.items()}
-    else:
-        a = {k: torch.where(user, float(AUG_USER[k]), float(v)) for k, v in AUG.items()}
+    user = torch.zeros(b, dtype=torch.bool) if user is None else user
+    a = {k: torch.where(user, float(AUG_USER[k]), float(v)) for k, v in AUG.items()}
     x = _random_rotations(b, a["rot"], gen) @ raw
     mean = x.mean(dim=2, keepdim=True)
     x = mean + (x - mean) * (0.8 + 0.45 * torch.rand(b, 1, 1, generator=gen))

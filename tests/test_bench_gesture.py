@@ -3,7 +3,6 @@ his others, none of which it was trained on."""
 import json
 
 
-
 def test_the_writer_rows_train_on_some_of_his_recordings_and_read_the_others(load_tool, recordings_dir):
     bench = load_tool("bench_gesture")
     rows = list(bench.writer_rows(recordings_dir, 2, lambda *a: None).items())  # 2 simulated users: seconds
