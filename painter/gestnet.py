@@ -145,7 +145,7 @@ class GestureEnsemble(nn.Module):
         return p.clamp_min(1e-12).log()
 
 
-def _random_rotations(b: int, max_deg, gen: torch.Generator) -> torch.Tensor:
+def _random_rotations(b: int, max_deg: float | torch.Tensor, gen: torch.Generator) -> torch.Tensor:
     axis = torch.randn(b, 3, generator=gen)
     axis = axis / axis.norm(dim=1, keepdim=True)
     ang = torch.deg2rad(torch.rand(b, generator=gen) * max_deg)

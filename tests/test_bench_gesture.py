@@ -2,10 +2,12 @@
 his others, none of which it was trained on."""
 import json
 
+from painter.glove import load_folder
+
 
 def test_the_writer_rows_train_on_some_of_his_recordings_and_read_the_others(load_tool, recordings_dir):
     bench = load_tool("bench_gesture")
-    rows = list(bench.writer_rows(recordings_dir, 2, lambda *a: None).items())  # 2 simulated users: seconds
+    rows = list(bench.writer_rows(load_folder(recordings_dir), 2, lambda *a: None).items())  # 2 simulated users: seconds
     assert len(rows) == 6
     for name, row in rows[:2]:
         # S, K, O and L have 12 recordings, J one: 3 of each and J train, the other 36 test

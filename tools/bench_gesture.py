@@ -217,10 +217,10 @@ def writer_splits(real) -> dict:
     return splits
 
 
-def writer_rows(data: Path, users: int, log) -> dict:
+def writer_rows(real: list, users: int, log) -> dict:
     """How the shipped model may read recordings of the writer that it was not trained on (it was trained on all
-    the shared ones): the command in its card, with `users` simulated users instead of its own number, trained on
-    each of `writer_splits` and tested on the other shared recordings, all 38 symbols to choose from."""
+    the shared ones `real`): the command in its card, with `users` simulated users instead of its own number,
+    trained on each of `writer_splits` and tested on the other shared recordings, all 38 symbols to choose from."""
     import contextlib
     import io
     import shlex
@@ -230,7 +230,6 @@ def writer_rows(data: Path, users: int, log) -> dict:
     from reader.cli import main as cli
 
     argv = shlex.split(json.loads((ROOT / "models" / "gesture.json").read_text())["command"])[1:]
-    real = load_folder(data)
     rows = {}
     with tempfile.TemporaryDirectory() as tmp:
         for k, (name, in_train) in enumerate(writer_splits(real).items()):
@@ -288,7 +287,7 @@ def main() -> int:
     log("all symbols, shipped model ...")
     rows.update(shipped_rows(default_model() if args.model is None else GestureModel.load(args.model), real, args.seed))
     if args.writer_users:
-        rows.update(writer_rows(args.data, args.writer_users, log))
+        rows.update(writer_rows(real, args.writer_users, log))
 
     result = {"rows": rows, "targets": TARGETS, "users": args.users, "epochs": args.epochs, "seed": args.seed}
     if args.json:
