@@ -261,6 +261,15 @@ class GestureModel:
     #: there, the DTW ranking of the symbols the user recorded, softmax(-(d_c / scale)^2 / SHARPNESS), is
     #: multiplied into the network's probabilities of those symbols
     SHARPNESS = 0.25
+    #: the nearest of n recordings of a symbol lies about n^-COUNT_EXPONENT as far as one recording does
+    #: (median DTW distances, 12 simulated users drawing 10 symbols 12 times: 0.155; the writer's 49: 0.13), so
+    #: the ranking scales each symbol's distance by (n_c / n_most)^COUNT_EXPONENT: a letter recorded once is
+    #: not outranked by one recorded 12 times for having fewer recordings to be near (the writer's J_1)
+    COUNT_EXPONENT = 0.15
+    #: there, a symbol the user did not record keeps UNRECORDED^w of its probability before all are
+    #: renormalised: a prior that near the user's own gestures takes their recorded symbols as 1 / UNRECORDED
+    #: times as likely as the others (docs/notes/gesture.md, "The symbols a user recorded, taken as likelier")
+    UNRECORDED = 0.2
     #: a gesture this surely among the user's own is never rejected
     BYPASS = 0.9
 
@@ -271,11 +280,16 @@ class GestureModel:
         Nearness w = sigmoid((NEAR s - d_min) / (0.1 s)). The probabilities of the symbols the user recorded
         become p_c Q_c^w, renormalised so that together they keep the network's share: near the user's own
         gestures the DTW ranking Q is a second opinion as strong as the network, far from them it has no
-        say. The symbols the user did not record and "not a gesture" keep the network's probabilities."""
-        _, _, scale = self.exemplars
+        say. Q ranks the distances as if every symbol had as many recordings as the most recorded one
+        (`COUNT_EXPONENT`); the nearness takes them as they are. Then the symbols the user did not record
+        are multiplied by UNRECORDED^w and every probability renormalised: near the user's gestures the
+        network must find an unrecorded symbol 1 / UNRECORDED times as likely as a recorded one to keep it
+        (the writer's K read as Q, a symbol he never recorded); far from them (w = 0) nothing changes."""
+        _, labels, scale = self.exemplars
         rec = np.isfinite(dist).all(axis=0)
         d = dist[:, rec]
-        z = -((d / scale) ** 2) / self.SHARPNESS
+        n = np.array([np.count_nonzero(labels == c) for c in np.array(self.classes)[rec]])
+        z = -((d * (n / n.max()) ** self.COUNT_EXPONENT / scale) ** 2) / self.SHARPNESS
         q = np.exp(z - z.max(axis=1, keepdims=True))
         q /= q.sum(axis=1, keepdims=True)
         w = 1 / (1 + np.exp(np.clip((d.min(axis=1) - self.NEAR * scale) / (0.1 * scale), -50, 50)))
@@ -283,7 +297,9 @@ class GestureModel:
         inner = np.maximum(proba[:, rec], 1e-12) * q ** w[:, None]
         out = proba.copy()
         out[:, rec] = group * inner / inner.sum(axis=1, keepdims=True)
-        return out, w
+        unrecorded = ~rec & (np.array(self.classes) != REJECT)
+        out[:, unrecorded] *= (self.UNRECORDED ** w)[:, None]
+        return out / out.sum(axis=1, keepdims=True), w
 
     def _exemplar_distances(self, recs) -> np.ndarray:
         """DTW distance (`dtw_distances`) from each gesture to the nearest of the user's recordings of each

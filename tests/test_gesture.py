@@ -519,25 +519,52 @@ def test_a_new_user_with_one_recording_per_letter_beats_the_1nn_baseline(recordi
 
 def test_the_users_recordings_are_a_second_opinion_only_near_their_gestures():
     """`_exemplar_mix`: near the user's recordings (DTW distance within NEAR scales) the nearest recording's
-    symbol wins over a network that leans elsewhere, and the symbols the user recorded keep their share; far
-    from them the network's answer is all but unchanged."""
+    symbol wins over a network that leans elsewhere, and a symbol the user never recorded must be 1 /
+    UNRECORDED times as likely to the network to win; far from them the network's answer is all but
+    unchanged."""
     classes = ["A", "J", "L", "S", REJECT]
     model = GestureModel(None, classes, kind="strong")
     scale = 5.0
     model.exemplars = (np.zeros((3, 32, 3), np.float32), np.array(["J", "L", "S"]), scale)
     proba = np.array([[0.05, 0.3, 0.6, 0.04, 0.01],      # the network leans to L
                       [0.05, 0.3, 0.6, 0.04, 0.01],
-                      [0.6, 0.001, 0.39, 0.005, 0.004]])  # the network: A, a symbol the user never recorded
+                      [0.6, 0.001, 0.39, 0.005, 0.004],   # the network: A, a symbol the user never recorded
+                     [0.6, 0.001, 0.39, 0.005, 0.004],
+                     [0.6, 0.001, 0.39, 0.005, 0.004]])
     inf = np.inf
     dist = np.array([[inf, 0.8 * scale, 1.2 * scale, 1.5 * scale, inf],   # among the user's own, nearest J
                      [inf, 3.0 * scale, 3.5 * scale, 4.0 * scale, inf],   # far from all of them
-                     [inf, 3.0 * scale, 3.1 * scale, 4.0 * scale, inf]])
+                     [inf, 3.0 * scale, 3.1 * scale, 4.0 * scale, inf],
+                     [inf, 2.0 * scale, 1.0 * scale, 2.5 * scale, inf],   # as near the user's L as their J above
+                     [inf, 2.0 * scale, 1.0 * scale, 2.5 * scale, inf]])
+    proba[4] = [0.9, 0.001, 0.09, 0.005, 0.004]  # ... but the network is sure of A: 10 times L, not 1 / UNRECORDED
     out, near = model._exemplar_mix(proba, dist)
     np.testing.assert_allclose(out.sum(axis=1), 1.0)
     assert classes[int(np.argmax(out[0]))] == "J" and near[0] > 0.99
-    np.testing.assert_allclose(out[0, [0, 4]], proba[0, [0, 4]])   # the symbols not recorded keep theirs
-    np.testing.assert_allclose(out[1:], proba[1:], atol=1e-4)        # far: unchanged
+    np.testing.assert_allclose(out[1:3], proba[1:3], atol=1e-4)      # far: unchanged
     assert near[1] < 1e-4 and near[2] < 1e-4
+    # near the user's L, the network's A (1.5 times as likely as L) gives way to L; at 10 times it stands
+    assert near[3] > 0.99 and classes[int(np.argmax(out[3]))] == "L" and out[3, 2] > 2 * out[3, 0]
+    assert classes[int(np.argmax(out[4]))] == "A"
+    # the symbol not recorded and "not a gesture" keep their odds but for the prior UNRECORDED^w
+    np.testing.assert_allclose(out[3, 0] / out[3, 4], model.UNRECORDED ** near[3] * proba[3, 0] / proba[3, 4])
+
+
+def test_a_symbol_recorded_once_is_not_outranked_for_having_fewer_recordings_to_be_near():
+    """The DTW ranking takes each symbol's distance as if it had as many recordings as the most recorded one
+    (`COUNT_EXPONENT`): a gesture a little farther from the user's one J than from the nearest of their 12 L
+    is ranked a J; with 12 J it is ranked by the distances as they are (an L)."""
+    classes = ["J", "L", "S", REJECT]
+    scale = 5.0
+    proba = np.array([[0.45, 0.45, 0.05, 0.05]])  # the network cannot tell J from L
+    dist = np.array([[1.2 * scale, 1.0 * scale, 3.0 * scale, np.inf]])
+    for j_recordings, expected in ((1, "J"), (12, "L")):
+        model = GestureModel(None, classes, kind="strong")
+        labels = np.array(["J"] * j_recordings + ["L"] * 12 + ["S"] * 12)
+        model.exemplars = (np.zeros((len(labels), 32, 3), np.float32), labels, scale)
+        out, near = model._exemplar_mix(proba, dist)
+        assert near[0] > 0.99
+        assert classes[int(np.argmax(out[0]))] == expected, (j_recordings, out)
 
 
 def test_context_blocks_let_the_network_see_the_whole_gesture():
