@@ -529,15 +529,14 @@ def test_the_users_recordings_are_a_second_opinion_only_near_their_gestures():
     proba = np.array([[0.05, 0.3, 0.6, 0.04, 0.01],      # the network leans to L
                       [0.05, 0.3, 0.6, 0.04, 0.01],
                       [0.6, 0.001, 0.39, 0.005, 0.004],   # the network: A, a symbol the user never recorded
-                     [0.6, 0.001, 0.39, 0.005, 0.004],
-                     [0.6, 0.001, 0.39, 0.005, 0.004]])
+                      [0.6, 0.001, 0.39, 0.005, 0.004],   # ... A 1.5 times as likely as L
+                      [0.9, 0.001, 0.09, 0.005, 0.004]])  # ... A 10 times as likely as L
     inf = np.inf
     dist = np.array([[inf, 0.8 * scale, 1.2 * scale, 1.5 * scale, inf],   # among the user's own, nearest J
                      [inf, 3.0 * scale, 3.5 * scale, 4.0 * scale, inf],   # far from all of them
                      [inf, 3.0 * scale, 3.1 * scale, 4.0 * scale, inf],
-                     [inf, 2.0 * scale, 1.0 * scale, 2.5 * scale, inf],   # as near the user's L as their J above
+                     [inf, 2.0 * scale, 1.0 * scale, 2.5 * scale, inf],   # near the user's L
                      [inf, 2.0 * scale, 1.0 * scale, 2.5 * scale, inf]])
-    proba[4] = [0.9, 0.001, 0.09, 0.005, 0.004]  # ... but the network is sure of A: 10 times L, not 1 / UNRECORDED
     out, near = model._exemplar_mix(proba, dist)
     np.testing.assert_allclose(out.sum(axis=1), 1.0)
     assert classes[int(np.argmax(out[0]))] == "J" and near[0] > 0.99
