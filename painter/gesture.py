@@ -286,9 +286,10 @@ class GestureModel:
         network must find an unrecorded symbol 1 / UNRECORDED times as likely as a recorded one to keep it
         (the writer's K read as Q, a symbol he never recorded); far from them (w = 0) nothing changes."""
         _, labels, scale = self.exemplars
+        classes = np.array(self.classes)
         rec = np.isfinite(dist).all(axis=0)
         d = dist[:, rec]
-        n = np.array([np.count_nonzero(labels == c) for c in np.array(self.classes)[rec]])
+        n = np.array([np.count_nonzero(labels == c) for c in classes[rec]])
         z = -((d * (n / n.max()) ** self.COUNT_EXPONENT / scale) ** 2) / self.SHARPNESS
         q = np.exp(z - z.max(axis=1, keepdims=True))
         q /= q.sum(axis=1, keepdims=True)
@@ -297,7 +298,7 @@ class GestureModel:
         inner = np.maximum(proba[:, rec], 1e-12) * q ** w[:, None]
         out = proba.copy()
         out[:, rec] = group * inner / inner.sum(axis=1, keepdims=True)
-        unrecorded = ~rec & (np.array(self.classes) != REJECT)
+        unrecorded = ~rec & (classes != REJECT)
         out[:, unrecorded] *= (self.UNRECORDED ** w)[:, None]
         return out / out.sum(axis=1, keepdims=True), w
 
