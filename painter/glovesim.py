@@ -34,6 +34,8 @@ FINE_HZ = 250.0
 #: Lower-case forms never used: they are another symbol's form (l = I = 1, i = I with a dot).
 _NO_LOWER = {"L", "I"}
 NON_GESTURES = ("shake", "random", "half", "still", "wander", "tilt")
+NON_GESTURE_STREAM = 3  # salts a non-gesture's random stream apart from the user of the same seed and index
+SIM_CHUNK = 50  # users (or non-gestures) a simulation task makes
 #: A "wander" is the hand clasped and drifting about for WANDER_S seconds, shapeless: a slow meander (a
 #: smoothed random velocity, turning every 0.1-0.5 s) over 5-40 cm. The other kinds last 0.2-2.3 s, and
 #: before this kind the shipped network read 46 of 60 such wanders as a letter (arrow, Z, 7).
@@ -471,24 +473,55 @@ def _tilt(rng: np.random.Generator, rate: float = FINE_HZ):
     return xyz, turn
 
 
-def synthetic_dataset(symbols, users: int, per_user: int, seed: int = 0, return_users: bool = False):
-    """`per_user` recordings of every symbol by each of `users` random simulated users.
+def simulate_user(seed: int, index: int, symbols, per_user: int) -> tuple[GloveUser, list[ImuRecording]]:
+    """Simulated user `index` of `seed` and their `per_user` recordings of every symbol. Each user draws from
+    their own random stream, so a user is the same however many users are simulated, in whatever order or
+    process (`gesture synth` writes the users `gesture train` trains on)."""
+    rng = np.random.default_rng([seed, index])
+    user = random_user(rng)
+    return user, [simulate_gesture(s, user, rng) for s in symbols for _ in range(per_user)]
+
+
+def _users_task(spec: dict) -> list[tuple[GloveUser, list[ImuRecording]]]:
+    """Executor task: users spec["start"] .. + spec["n"] of spec["seed"]."""
+    return [simulate_user(spec["seed"], i, spec["symbols"], spec["per_user"])
+            for i in range(spec["start"], spec["start"] + spec["n"])]
+
+
+def _non_gestures_task(spec: dict) -> list[ImuRecording]:
+    """Executor task: non-gestures spec["start"] .. + spec["n"] of spec["seed"], each of its own stream."""
+    out = []
+    for i in range(spec["start"], spec["start"] + spec["n"]):
+        rng = np.random.default_rng([spec["seed"], i, NON_GESTURE_STREAM])
+        out.append(simulate_non_gesture(NON_GESTURES[i % len(NON_GESTURES)], random_user(rng), rng,
+                                        spec["symbols"]))
+    return out
+
+
+def _run(task, total: int, seed: int, executor, desc: str, **extra) -> list:
+    """`task` over `total` items in chunks, in order, in this process or on `executor` (the same result)."""
+    from .executor import chunks
+
+    specs = chunks(total, SIM_CHUNK, seed, **extra)
+    parts = executor.map(task, specs, desc=desc, failures="raise") if executor is not None else map(task, specs)
+    return [item for part in parts for item in part]
+
+
+def synthetic_dataset(symbols, users: int, per_user: int, seed: int = 0, return_users: bool = False,
+                      executor=None):
+    """`per_user` recordings of every symbol by each of `users` random simulated users (`simulate_user`),
+    simulated here or on an `executor` (`painter.executor.Executor`) with the same result.
 
     With `return_users`, also the list of `GloveUser`s and the user index of every recording.
     """
-    rng = np.random.default_rng(seed)
-    out, people, who = [], [], []
-    for i in range(users):
-        user = random_user(rng)
-        people.append(user)
-        for s in symbols:
-            for _ in range(per_user):
-                out.append(simulate_gesture(s, user, rng))
-                who.append(i)
-    return (out, people, who) if return_users else out
+    people = _run(_users_task, users, seed, executor, "simulated users", symbols=list(symbols),
+                  per_user=per_user)
+    out = [rec for _, recs in people for rec in recs]
+    who = [i for i, (_, recs) in enumerate(people) for _ in recs]
+    return (out, [user for user, _ in people], who) if return_users else out
 
 
-def synthetic_non_gestures(n: int, seed: int = 0, symbols=G.SYMBOLS) -> list[ImuRecording]:
-    """`n` non-gestures of every kind in turn, each by a fresh random user (label None)."""
-    rng = np.random.default_rng(seed)
-    return [simulate_non_gesture(NON_GESTURES[i % len(NON_GESTURES)], random_user(rng), rng, symbols) for i in range(n)]
+def synthetic_non_gestures(n: int, seed: int = 0, symbols=G.SYMBOLS, executor=None) -> list[ImuRecording]:
+    """`n` non-gestures of every kind in turn, each by a fresh random user (label None), each from its own
+    random stream; simulated here or on an `executor` with the same result."""
+    return _run(_non_gestures_task, n, seed, executor, "non-gestures", symbols=list(symbols))

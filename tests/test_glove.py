@@ -15,7 +15,7 @@ from painter.errors import InputError
 from painter.glove import (MAX_GESTURE_S, ImuRecording, implausible, load_dataset, load_folder, load_recording,
                           load_stream, parse_stream, write_recording)
 from painter.glovesim import (NON_GESTURES, random_user, simulate_gesture, simulate_non_gesture,
-                              synthetic_dataset)
+                              synthetic_dataset, synthetic_non_gestures)
 from painter.glovesource import Segmenter, open_glove, parse_line
 
 
@@ -116,6 +116,37 @@ def test_simulator_draws_every_symbol_and_users_differ(tmp_path):
     # the same seed gives the same data
     again = synthetic_dataset("O", users=2, per_user=1, seed=5)
     np.testing.assert_array_equal(again[0].accel, a.accel)
+
+
+def test_a_simulated_user_is_the_same_however_many_are_simulated_and_wherever(tmp_path):
+    """`gesture synth` writes the users `gesture train` trains on, and `gesture train --workers 2` simulates the
+    same users (so trains the same model) as one process does: each user draws from their own stream."""
+    from painter.executor import Executor
+    from reader.cli import main
+
+    assert main(["gesture", "synth", "--letters", "SO", "--users", "3", "--per-user", "1", "--seed", "4",
+                 "--out", str(tmp_path / "sim"), "--json"]) == 0
+    manifest = json.loads((tmp_path / "sim" / "manifest.json").read_text())
+    sim, people, who = synthetic_dataset("SO", users=3, per_user=1, seed=4, return_users=True)
+    assert who == [0, 0, 1, 1, 2, 2] and [json.loads(json.dumps(p.to_json())) for p in people] == [
+        {k: v for k, v in u.items() if k not in ("user", "files")} for u in manifest["users"]]
+    files = [tmp_path / "sim" / f for u in manifest["users"] for f in u["files"]]
+    for rec, path in zip(sim, files, strict=True):
+        written = load_recording(path)
+        assert written.label == rec.label
+        np.testing.assert_allclose(written.accel, rec.accel, atol=1e-9)
+    last = synthetic_dataset("SO", users=3, per_user=1, seed=4)[4:]  # user 2 of 3 is user 2 of 60
+    wide = synthetic_dataset("SO", users=60, per_user=1, seed=4)
+    np.testing.assert_array_equal(wide[4].accel, last[0].accel)
+    with Executor(workers=2, progress=False) as ex:
+        apart = synthetic_dataset("SO", users=60, per_user=1, seed=4, executor=ex)
+        neg = synthetic_non_gestures(70, seed=9, symbols="SO", executor=ex)
+    assert all(np.array_equal(a.accel, b.accel) and a.label == b.label for a, b in zip(wide, apart))
+    assert len(apart) == 120
+    here = synthetic_non_gestures(70, seed=9, symbols="SO")
+    assert all(np.array_equal(a.accel, b.accel) for a, b in zip(neg, here)) and len(neg) == 70
+    # a non-gesture of seed s and index i is not drawn by user i of seed s
+    assert not np.array_equal(synthetic_non_gestures(1, seed=4)[0].accel[:5], sim[0].accel[:5])
 
 
 def test_non_gestures_have_no_label_and_shakes_are_fast():

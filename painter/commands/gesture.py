@@ -80,6 +80,7 @@ def register(sub) -> None:
                         "the four plain blocks of the models before 2026-12-20)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true")
+    add_arguments(p)  # --workers simulate users in parallel: the same users, so the same model
     p.set_defaults(func=cmd_train)
 
     p = gs.add_parser("combine", help="one model of several strong ones trained apart (probabilities averaged), "
@@ -188,13 +189,10 @@ def _plot_confusion(path: Path, classes, matrix, title: str) -> None:
 
 def synth_user(spec: dict) -> tuple[dict, list]:
     """One seeded task of `gesture synth`: a simulated user and their recordings (any executor, same result)."""
-    import numpy as np
+    from ..glovesim import simulate_user
 
-    from ..glovesim import random_user, simulate_gesture
-
-    rng = np.random.default_rng([spec["seed"], spec["index"]])
-    user = random_user(rng)
-    return user.to_json(), [simulate_gesture(s, user, rng) for s in spec["letters"] for _ in range(spec["per_user"])]
+    user, recs = simulate_user(spec["seed"], spec["index"], spec["letters"], spec["per_user"])
+    return user.to_json(), recs
 
 
 def cmd_synth(args) -> int:
@@ -235,6 +233,7 @@ def cmd_synth(args) -> int:
 
 
 def cmd_train(args) -> int:
+    from ..executor import from_args, parse_spec
     from ..gesture import train
     from ..glove import load_folder
     from ..glovesim import synthetic_dataset, synthetic_non_gestures
@@ -258,20 +257,24 @@ def cmd_train(args) -> int:
     recs = []
     for d in args.data:
         recs += [r for r in load_folder(d) if r.label in letters]
-    recs += synthetic_dataset(letters, args.synthetic_users, args.per_user, seed=args.seed)
-    if len({r.label for r in recs}) < 2:
-        raise InputError("need recordings of at least two symbols: give --data and/or --synthetic-users")
-    n_neg = args.negatives if args.negatives is not None else max(100, args.per_user * len(letters) * args.synthetic_users // 4)
-    negatives = synthetic_non_gestures(n_neg, seed=args.seed + 7919, symbols=letters)
+    _positive("--workers", args.workers)
+    parse_spec(args.executor)
+    with from_args(args, progress=not args.json and args.synthetic_users >= 100) as ex:
+        recs += synthetic_dataset(letters, args.synthetic_users, args.per_user, seed=args.seed, executor=ex)
+        if len({r.label for r in recs}) < 2:
+            raise InputError("need recordings of at least two symbols: give --data and/or --synthetic-users")
+        n_neg = (args.negatives if args.negatives is not None
+                 else max(100, args.per_user * len(letters) * args.synthetic_users // 4))
+        negatives = synthetic_non_gestures(n_neg, seed=args.seed + 7919, symbols=letters, executor=ex)
+        # the rejection threshold is calibrated on simulated users who are not in the training set
+        n_cal = max(4, args.synthetic_users // 10) if args.synthetic_users and args.model == "strong" else 0
+        calibration = _calibration_users(letters, n_cal, args.seed, ex) if n_cal else None
     card = {"data": {"folders": [str(d) for d in args.data], "synthetic_users": args.synthetic_users,
                      "per_user": args.per_user, "negatives": n_neg,
                      "letters": _letters_name(letters)},
             "seed": args.seed, "command": "dronelight " + shlex.join(sys.argv[1:])}
     kw = {"card": card}
     if args.model == "strong":
-        # the rejection threshold is calibrated on simulated users who are not in the training set
-        n_cal = max(4, args.synthetic_users // 10) if args.synthetic_users else 0
-        calibration = _calibration_users(letters, n_cal, args.seed) if n_cal else None
         card["data"]["calibration_users"] = n_cal
         kw.update(epochs=args.epochs, calibration=calibration, context=args.context)
         if args.real_share is not None:
@@ -286,13 +289,14 @@ def cmd_train(args) -> int:
     return 0
 
 
-def _calibration_users(letters, n: int, seed: int) -> list:
+def _calibration_users(letters, n: int, seed: int, executor=None) -> list:
     """Simulated users a model is calibrated on (one gesture of every symbol each) and a quarter as many
     non-gestures per symbol: never the users `train` simulates for training with any small seed."""
     from ..glovesim import synthetic_dataset, synthetic_non_gestures
 
-    return (synthetic_dataset(letters, n, 1, seed=seed + 104729)
-            + synthetic_non_gestures(max(40, n * len(letters) // 4), seed=seed + 104723, symbols=letters))
+    return (synthetic_dataset(letters, n, 1, seed=seed + 104729, executor=executor)
+            + synthetic_non_gestures(max(40, n * len(letters) // 4), seed=seed + 104723, symbols=letters,
+                                     executor=executor))
 
 
 def cmd_combine(args) -> int:
