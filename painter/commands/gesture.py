@@ -187,6 +187,10 @@ def _plot_confusion(path: Path, classes, matrix, title: str) -> None:
     atomic_write_bytes(path, buf.getvalue())
 
 
+#: How `gesture train` draws its simulated users, in its model's card: each from its own random stream.
+SIMULATION = "painter.glovesim.simulate_user: user i of seed s from default_rng([s, i])"
+
+
 def synth_user(spec: dict) -> tuple[dict, list]:
     """One seeded task of `gesture synth`: a simulated user and their recordings (any executor, same result)."""
     from ..glovesim import simulate_user
@@ -271,7 +275,7 @@ def cmd_train(args) -> int:
         calibration = _calibration_users(letters, n_cal, args.seed, ex) if n_cal else None
     card = {"data": {"folders": [str(d) for d in args.data], "synthetic_users": args.synthetic_users,
                      "per_user": args.per_user, "negatives": n_neg,
-                     "letters": _letters_name(letters)},
+                     "letters": _letters_name(letters), "simulation": SIMULATION},
             "seed": args.seed, "command": "dronelight " + shlex.join(sys.argv[1:])}
     kw = {"card": card}
     if args.model == "strong":
