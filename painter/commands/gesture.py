@@ -191,20 +191,13 @@ def _plot_confusion(path: Path, classes, matrix, title: str) -> None:
 SIMULATION = "painter.glovesim.simulate_user: user i of seed s from default_rng([s, i])"
 
 
-def synth_user(spec: dict) -> tuple[dict, list]:
-    """One seeded task of `gesture synth`: a simulated user and their recordings (any executor, same result)."""
-    from ..glovesim import simulate_user
-
-    user, recs = simulate_user(spec["seed"], spec["index"], spec["letters"], spec["per_user"])
-    return user.to_json(), recs
-
-
 def cmd_synth(args) -> int:
     import json
 
     from ..executor import from_args, parse_spec
     from ..fileio import atomic_write_text
     from ..glove import write_recording
+    from ..glovesim import synthetic_dataset
 
     _positive("--users", args.users)
     _positive("--per-user", args.per_user)
@@ -215,19 +208,16 @@ def cmd_synth(args) -> int:
                          "(writing into it would replace some files and leave others the manifest does not describe)")
     parse_spec(args.executor)  # a bad --executor is refused before the folder is made
     args.out.mkdir(parents=True, exist_ok=True)
-    counter = {s: 0 for s in letters}
-    users = []
-    specs = [{"seed": args.seed, "index": i, "letters": letters, "per_user": args.per_user}
-             for i in range(args.users)]
     with from_args(args, progress=not args.json and args.users >= 5) as ex:
-        for i, (user, recs) in enumerate(ex.map(synth_user, specs, desc="users", failures="raise")):
-            files = []
-            for rec in recs:  # in task order, so names are the same on any executor
-                counter[rec.label] += 1
-                name = f"{rec.label}_{counter[rec.label]}.csv"
-                write_recording(args.out / name, rec)
-                files.append(name)
-            users.append({"user": i, **user, "files": files})
+        recs, people, who = synthetic_dataset(letters, args.users, args.per_user, seed=args.seed,
+                                              return_users=True, executor=ex)
+    counter = {s: 0 for s in letters}
+    users = [{"user": i, **user.to_json(), "files": []} for i, user in enumerate(people)]
+    for rec, i in zip(recs, who):  # in user order, so names are the same on any executor
+        counter[rec.label] += 1
+        name = f"{rec.label}_{counter[rec.label]}.csv"
+        write_recording(args.out / name, rec)
+        users[i]["files"].append(name)
     manifest = {"generator": "painter.glovesim", "seed": args.seed, "letters": letters, "users": users,
                 "command": "dronelight " + shlex.join(sys.argv[1:])}
     atomic_write_text(args.out / "manifest.json", json.dumps(manifest, indent=1) + "\n")
@@ -237,7 +227,7 @@ def cmd_synth(args) -> int:
 
 
 def cmd_train(args) -> int:
-    from ..executor import from_args, parse_spec
+    from ..executor import from_args
     from ..gesture import train
     from ..glove import load_folder
     from ..glovesim import synthetic_dataset, synthetic_non_gestures
@@ -262,7 +252,6 @@ def cmd_train(args) -> int:
     for d in args.data:
         recs += [r for r in load_folder(d) if r.label in letters]
     _positive("--workers", args.workers)
-    parse_spec(args.executor)
     with from_args(args, progress=not args.json and args.synthetic_users >= 100) as ex:
         recs += synthetic_dataset(letters, args.synthetic_users, args.per_user, seed=args.seed, executor=ex)
         if len({r.label for r in recs}) < 2:
